@@ -165,7 +165,8 @@
       <site name="mouth_center" pos="0 0 0" size="0.003" rgba="0 1 0 1"/>
       <body name="jaw" pos="0 0.01 -0.08" gravcomp="1">
         <inertial pos="0 -0.04 0.04" mass="0.35" diaginertia="0.0004 0.0004 0.0003"/>
-        <joint name="jaw" type="hinge" axis="1 0 0" range="-0.02 0.6" damping="0.3" armature="0.001"/>
+        <!-- Light joint damping: the jaw's closing speed is set by the muscles (jaw_m below), not the joint. -->
+        <joint name="jaw" type="hinge" axis="1 0 0" range="-0.02 0.6" damping="0.02" armature="0.001"/>
         <geom name="lower_lip" type="capsule" fromto="-0.024 -0.018 0.076 0.024 -0.018 0.076" size="0.006" rgba="0.78 0.42 0.42 1"/>
         <geom name="lower_teeth" class="teeth" type="box" pos="0 -0.0165 0.067" size="0.02 0.005 0.003"/>
         <geom name="tongue" type="box" pos="0 -0.03 0.035" size="0.02 0.005 0.03" rgba="0.8 0.45 0.45 1"/>
@@ -210,8 +211,11 @@
     <position name="neck_pitch_m" joint="neck_pitch" kp="40" kv="3"/>
     <position name="neck_yaw_m" joint="neck_yaw" kp="30" kv="2.5"/>
     <!-- Jaw closing torque for a gentle bite: ~2 N at the incisors (68 mm lever); voluntary incisal
-         forces start at a few N for soft food (Bakke 2006 reports maxima of ~100-200 N). -->
-    <position name="jaw_m" joint="jaw" kp="6" kv="0.15" forcerange="-0.15 0.15"/>
+         forces start at a few N for soft food (Bakke 2006 reports maxima of ~100-200 N). Damping
+         (kv + joint) 0.12 N m s/rad caps the free closing speed at 0.15/0.12 = 1.25 rad/s, ~85 mm/s
+         at the incisors: jaw-closing velocities in biting and chewing are ~50-150 mm/s (e.g.
+         Gibbs et al. 1981, J Prosthet Dent 46; Ostry & Munhall 1994, J Neurophysiol 71). -->
+    <position name="jaw_m" joint="jaw" kp="6" kv="0.1" forcerange="-0.15 0.15"/>
   </actuator>
 
   <sensor>

@@ -132,6 +132,11 @@ class Person:
     LEAN_FOOD_DEPTH_M = 0.012  # leaning in, a person brings the food's centre this far behind the lips
     FOOD_TOP_BELOW_INCISORS_M = 0.001
     CLAMP_SQUEEZE_RAD = 0.04  # once the teeth meet the food the jaw squeezes, it does not keep closing
+    JAW_CONTACT_RAD = 0.005  # resting on the food, the jaw closers hold it lightly (~0.4 N at the incisors)
+    # A controlled bite closes at ~40 mm/s at the incisors and slows to touch the food (closing speeds
+    # in biting and chewing ~30-150 mm/s, e.g. Gibbs et al. 1981): 0.6 rad/s with the 68 mm lever.
+    JAW_CLOSE_SPEED_RAD_S = 0.6
+    NECK_SETTLE_S = 0.15  # the head's drop arrives ~2 neck time constants (kv/kp ~ 80 ms) after its command
 
     RETRACT_DECISION_DISTANCE_M = 0.06  # the person decides whether to trust the fork this close
     RETRACT_M = 0.03  # how far the head goes back on a retraction
@@ -153,8 +158,11 @@ class Person:
         self._clamped_at: float | None = None
         self._closing_since = 0.0
         self._clamp_jaw_rad = 0.0
+        self._jaw_rests = False  # the lower teeth have met the food during this bite
+        self._jaw_cmd_rad = 0.0  # the closing jaw's set point, moving at JAW_CLOSE_SPEED_RAD_S
         self._head_drop_m = 0.0
         self._still_in_front_since: float | None = None
+        self._leaning = False  # bringing the head to a fork that waited in front of the mouth
         self._lean_target_m = np.zeros(3)  # where the head is going, rest mouth frame
         self._lean_m = np.zeros(3)  # where it is on its way (rate-limited)
         self._last_t = 0.0
@@ -169,6 +177,15 @@ class Person:
         w = 2.0 * math.pi * t_s
         amp = p.sway_amplitude_m
         return np.array([amp * math.sin(w * f0 + a0), 0.6 * amp * math.sin(w * f1 + a1), 0.8 * amp * math.sin(w * f2 + a2)])
+
+    def _aim_lean(self, percept: PersonPercept) -> None:
+        """Lean target: the food's centre LEAN_FOOD_DEPTH_M behind the lips, under the upper incisors
+        (forward only, within the person's reach)."""
+        food = percept.p_mouth_food_m
+        want = self._lean_m + np.array([food[0], percept.food_top_mouth_m + self.FOOD_TOP_BELOW_INCISORS_M,
+                                        max(0.0, food[2] + self.LEAN_FOOD_DEPTH_M)])
+        norm = float(np.linalg.norm(want))
+        self._lean_target_m = want * min(1.0, self.params.lean_max_m / norm) if norm > 0 else want
 
     def act(self, percept: PersonPercept) -> PersonAction:
         p = self.params
@@ -195,27 +212,39 @@ class Person:
         waiting = percept.fork_tip_speed_m_s < self.WAITING_SPEED_M_S
         if self.state == MouthState.OPEN and not food_inside and percept.food_on_fork:
             # The fork waits in front of the mouth: after a moment the person leans in to it.
-            if waiting and 0.0 < food[2] < p.lean_max_m + 0.02:
+            if self._leaning and not still:
+                # The fork comes after all: back to the rest pose, as participants are asked to be.
+                self._leaning, self._still_in_front_since = False, None
+                self._lean_target_m = np.zeros(3)
+            elif self._leaning:
+                self._aim_lean(percept)
+            elif waiting and 0.0 < food[2] < p.lean_max_m + 0.02:
                 self._still_in_front_since = t if self._still_in_front_since is None else self._still_in_front_since
-                if t - self._still_in_front_since >= p.lean_latency_s and not self._lean_target_m.any():
-                    want = self._lean_m + np.array([
-                        food[0], percept.food_top_mouth_m + self.FOOD_TOP_BELOW_INCISORS_M, food[2] + self.LEAN_FOOD_DEPTH_M])
-                    norm = float(np.linalg.norm(want))
-                    self._lean_target_m = want * min(1.0, p.lean_max_m / norm) if norm > 0 else want
+                if t - self._still_in_front_since >= p.lean_latency_s:
+                    self._leaning = True
+                    self._aim_lean(percept)
             else:
                 self._still_in_front_since = None
+        if self.state == MouthState.OPEN and food_inside and self._leaning:
+            self._leaning = False  # the food is in: stop where the head is
+            self._lean_target_m = self._lean_m.copy()
         if self.state == MouthState.OPEN:
             if food_inside and still:
                 self._inside_since = t if self._inside_since is None else self._inside_since
                 if t - self._inside_since >= p.bite_latency_s:
                     self.state = MouthState.CLOSING
                     self._closing_since = t
+                    self._jaw_rests = False
+                    self._jaw_cmd_rad = percept.jaw_rad
                     # Bring the upper incisors down onto the food rather than lift it with the jaw.
                     gap = self.UPPER_INCISORS_Y_M - percept.food_top_mouth_m
                     self._head_drop_m = float(np.clip(gap, 0.0, self.MAX_BITE_HEAD_DROP_M))
             else:
                 self._inside_since = None
         if self.state == MouthState.CLOSING:
+            # Tooth contact unloads the jaw closers (periodontal reflex): the jaw rests on the food
+            # while the head comes down onto it, instead of lifting the food and the fork.
+            self._jaw_rests = self._jaw_rests or percept.food_touches_lower_teeth
             if percept.food_touches_lower_teeth and percept.food_touches_upper_teeth:
                 self.state = MouthState.CLAMPED
                 self._clamped_at = t
@@ -252,10 +281,19 @@ class Person:
             jaw = p.mouth_open_rad
         elif self.state in (MouthState.CLOSING, MouthState.CLAMPED):
             # close until the teeth meet the food, then squeeze (the actuator's force limit caps it)
-            jaw = -0.05 if self.state == MouthState.CLOSING else self._clamp_jaw_rad
+            jaw = self._clamp_jaw_rad
             clamp = self.state == MouthState.CLAMPED
             drop = self._head_drop_m * min(1.0, (t - self._closing_since) / self.BITE_CLOSE_S)
             neck = neck + np.array([0.0, -drop, 0.0])
+            if self.state == MouthState.CLOSING:
+                # Close until the teeth meet the food, then rest on it lightly while the head comes
+                # down; if that has not brought the upper teeth onto the food once the head has
+                # settled, the jaw closes firmly and lifts the food the rest of the way.
+                if self._jaw_rests and t - self._closing_since < self.BITE_CLOSE_S + self.NECK_SETTLE_S:
+                    self._jaw_cmd_rad = percept.jaw_rad - self.JAW_CONTACT_RAD
+                else:
+                    self._jaw_cmd_rad = max(-0.05, self._jaw_cmd_rad - self.JAW_CLOSE_SPEED_RAD_S * max(dt, 0.0))
+                jaw = self._jaw_cmd_rad
         elif self.state == MouthState.CHEWING:
             jaw, clamp = self._clamp_jaw_rad, True  # the food stays in the closed mouth
         elif self.state == MouthState.RELEASED:
