@@ -1,0 +1,102 @@
+"""The person model on scripted percepts (no physics): bite timing, jaw, head drop, lean-in."""
+
+import dataclasses
+
+import numpy as np
+import pytest
+
+from sim.person import MouthState, Person, PersonParams, PersonPercept
+
+DT = 0.001
+
+
+def calm_person(**changes) -> Person:
+    """A participant who never declines or retracts (those are tested with the physics)."""
+    params = dataclasses.replace(PersonParams.draw(np.random.default_rng(3)), reject_prob=0.0, retract_scale=0.0,
+                                 **changes)
+    return Person(params, rng=np.random.default_rng(0))
+
+
+def percept(t: float, food_z: float, *, speed: float = 0.0, jaw: float = 0.5, top: float = -0.004,
+            lower: bool = False, upper: bool = False) -> PersonPercept:
+    food = np.array([0.0, -0.012, food_z])
+    return PersonPercept(t_s=t, p_mouth_fork_tip_m=food + [0.0, 0.0, -0.002], p_mouth_food_m=food,
+                         food_top_mouth_m=top, fork_tip_speed_m_s=speed, fork_contact_force_N=0.0, jaw_rad=jaw,
+                         food_on_fork=True, food_touches_upper_teeth=upper, food_touches_lower_teeth=lower)
+
+
+def run(person: Person, t0: float, t1: float, **kw):
+    """Act from t0 to t1 on the same percept; returns the last action."""
+    action = None
+    for t in np.arange(t0, t1, DT):
+        action = person.act(percept(float(t), **kw))
+    return action
+
+
+def start_closing(person: Person) -> float:
+    """Food 15 mm inside and still until the bite starts; returns the time the jaw starts to close."""
+    t = 0.0
+    while person.state != MouthState.CLOSING:
+        person.act(percept(t, -0.015, jaw=person.params.mouth_open_rad))
+        t += DT
+        assert t < 5.0, f"no bite within 5 s (state {person.state})"
+    return t
+
+
+def test_bite_starts_after_the_latency_once_the_food_is_inside_and_still():
+    person = calm_person(bite_latency_s=0.3)
+    t_close = start_closing(person)
+    assert t_close == pytest.approx(0.3, abs=0.005)
+
+
+def test_the_jaw_closes_at_a_human_speed_not_in_one_step():
+    person = calm_person(bite_latency_s=0.3)
+    t = start_closing(person)
+    open_rad = person.params.mouth_open_rad
+    action = run(person, t, t + 0.1, food_z=-0.015, jaw=open_rad)
+    # 0.1 s at 0.6 rad/s: 0.06 rad closed (~4 mm at the incisors), not straight to the closed jaw
+    assert open_rad - action.jaw_target_rad == pytest.approx(Person.JAW_CLOSE_SPEED_RAD_S * 0.1, abs=0.005)
+
+
+def test_the_jaw_rests_lightly_on_the_food_while_the_head_comes_down_then_closes_firmly():
+    person = calm_person(bite_latency_s=0.3)
+    t = start_closing(person)
+    touching = 0.42
+    action = run(person, t, t + 0.05, food_z=-0.015, jaw=touching, lower=True)
+    assert action.jaw_target_rad == pytest.approx(touching - Person.JAW_CONTACT_RAD, abs=1e-9)
+    # the head comes down by the gap between the incisal edge and the food's top (4 mm below the lips)
+    neck_y_before = run(person, t + 0.05, t + 0.051, food_z=-0.015, jaw=touching, lower=True).neck_offset_m[1]
+    action = run(person, t + 0.051, t + Person.BITE_CLOSE_S + 0.01, food_z=-0.015, jaw=touching, lower=True)
+    sway_y = person.sway_m(t + Person.BITE_CLOSE_S + 0.01 - DT)[1]
+    gap = Person.UPPER_INCISORS_Y_M + 0.004
+    assert action.neck_offset_m[1] - sway_y == pytest.approx(-gap, abs=2e-4)
+    assert action.neck_offset_m[1] < neck_y_before
+    # the upper teeth never arrived: after the head has settled the jaw closes firmly again
+    late = t + Person.BITE_CLOSE_S + Person.NECK_SETTLE_S + 0.1
+    action = run(person, t + Person.BITE_CLOSE_S + 0.01, late, food_z=-0.015, jaw=touching, lower=True)
+    assert action.jaw_target_rad < touching - 0.05
+    assert person.state == MouthState.CLOSING
+    action = person.act(percept(late, -0.015, jaw=touching, lower=True, upper=True))
+    assert person.state == MouthState.CLAMPED and action.clamp
+
+
+def lean_percepts(person: Person, t0: float, t1: float, food_z: float, speed: float) -> np.ndarray:
+    """The head's forward offset (m, mouth z) at t1, the fork's food held at food_z in front."""
+    action = run(person, t0, t1, food_z=food_z, speed=speed)
+    return action.neck_offset_m[2] - person.sway_m(t1 - DT)[2]
+
+
+def test_a_person_leans_in_to_a_waiting_fork_and_back_when_it_comes():
+    person = calm_person(lean_latency_s=0.8, lean_speed_m_s=0.05, lean_max_m=0.06)
+    assert lean_percepts(person, 0.0, 0.79, 0.03, speed=0.0) == pytest.approx(0.0, abs=1e-9)
+    forward = lean_percepts(person, 0.79, 1.2, 0.03, speed=0.0)
+    assert forward == pytest.approx(0.05 * 0.4, abs=0.002)  # leaning at its speed after the latency
+    # the fork moves again: the person goes back to rest instead of meeting it half way
+    assert lean_percepts(person, 1.2, 2.0, 0.03, speed=0.05) == pytest.approx(0.0, abs=1e-9)
+
+
+def test_a_leaning_person_stops_where_the_food_gets_inside():
+    person = calm_person(lean_latency_s=0.8, lean_speed_m_s=0.05, lean_max_m=0.06, bite_latency_s=5.0)
+    lean_percepts(person, 0.0, 1.0, 0.03, speed=0.0)
+    at_inside = lean_percepts(person, 1.0, 1.001, -0.006, speed=0.0)
+    assert lean_percepts(person, 1.001, 1.5, -0.006, speed=0.0) == pytest.approx(at_inside, abs=1e-5)  # 10 um
