@@ -57,6 +57,7 @@ class PersonParams:
     trust_gain_success: float = 0.03
     trust_loss_failure: float = 0.1
     trust_loss_per_excess: float = 0.05
+    guide_max_m: float = 0.003
 
     @staticmethod
     def draw(rng: np.random.Generator, priors_path: Path | None = None) -> "PersonParams":
@@ -77,6 +78,7 @@ class PersonParams:
             sway_freq_hz=tuple(float(f) for f in rng.uniform(0.1, 0.5, 3)),
             sway_phase_rad=tuple(float(p) for p in rng.uniform(0, 2 * np.pi, 3)),
             **{field: _draw(trust.get(key), rng, f"{path}: trust.{key}") for field, key in _TRUST_FIELDS},
+            guide_max_m=_draw(head.get("guide_max_m"), rng, f"{path}: head.guide_max_m"),  # drawn last: keeps the others
         )
 
 
@@ -138,6 +140,7 @@ class Person:
     JAW_CLOSE_SPEED_RAD_S = 0.6
     NECK_SETTLE_S = 0.15  # the head's drop arrives ~2 neck time constants (kv/kp ~ 80 ms) after its command
 
+    GUIDE_DISTANCE_M = 0.01  # the lips feel the food this close and the head starts to guide it in
     RETRACT_DECISION_DISTANCE_M = 0.06  # the person decides whether to trust the fork this close
     RETRACT_M = 0.03  # how far the head goes back on a retraction
 
@@ -187,6 +190,16 @@ class Person:
         norm = float(np.linalg.norm(want))
         self._lean_target_m = want * min(1.0, self.params.lean_max_m / norm) if norm > 0 else want
 
+    def _aim_guide(self, percept: PersonPercept) -> None:
+        """Guiding: the head moves across (mouth x, y) to centre the food between the teeth, its top
+        under the upper incisors, by at most guide_max_m from rest; lips and teeth push the fork there."""
+        food = percept.p_mouth_food_m
+        xy = self._lean_m[:2] + np.array([food[0], percept.food_top_mouth_m + self.FOOD_TOP_BELOW_INCISORS_M])
+        norm = float(np.linalg.norm(xy))
+        if norm > self.params.guide_max_m:
+            xy = xy * (self.params.guide_max_m / norm)
+        self._lean_target_m = np.array([xy[0], xy[1], self._lean_target_m[2]])
+
     def act(self, percept: PersonPercept) -> PersonAction:
         p = self.params
         t = percept.t_s
@@ -225,6 +238,8 @@ class Person:
                     self._aim_lean(percept)
             else:
                 self._still_in_front_since = None
+        if self.state == MouthState.OPEN and not self._leaning and food[2] < self.GUIDE_DISTANCE_M and percept.food_on_fork:
+            self._aim_guide(percept)
         if self.state == MouthState.OPEN and food_inside and self._leaning:
             self._leaning = False  # the food is in: stop where the head is
             self._lean_target_m = self._lean_m.copy()

@@ -35,12 +35,17 @@ def run(person: Person, t0: float, t1: float, **kw):
 
 def start_closing(person: Person) -> float:
     """Food 15 mm inside and still until the bite starts; returns the time the jaw starts to close."""
-    t = 0.0
+    return start_closing_pose(person)[0]
+
+
+def start_closing_pose(person: Person) -> tuple[float, float]:
+    """start_closing, and the head's height (mouth y, without the sway) when the bite started."""
+    t, head_y = 0.0, 0.0
     while person.state != MouthState.CLOSING:
-        person.act(percept(t, -0.015, jaw=person.params.mouth_open_rad))
+        head_y = person.act(percept(t, -0.015, jaw=person.params.mouth_open_rad)).neck_offset_m[1] - person.sway_m(t)[1]
         t += DT
         assert t < 5.0, f"no bite within 5 s (state {person.state})"
-    return t
+    return t, head_y
 
 
 def test_bite_starts_after_the_latency_once_the_food_is_inside_and_still():
@@ -60,7 +65,7 @@ def test_the_jaw_closes_at_a_human_speed_not_in_one_step():
 
 def test_the_jaw_rests_lightly_on_the_food_while_the_head_comes_down_then_closes_firmly():
     person = calm_person(bite_latency_s=0.3)
-    t = start_closing(person)
+    t, head_y = start_closing_pose(person)
     touching = 0.42
     action = run(person, t, t + 0.05, food_z=-0.015, jaw=touching, lower=True)
     assert action.jaw_target_rad == pytest.approx(touching - Person.JAW_CONTACT_RAD, abs=1e-9)
@@ -69,7 +74,7 @@ def test_the_jaw_rests_lightly_on_the_food_while_the_head_comes_down_then_closes
     action = run(person, t + 0.051, t + Person.BITE_CLOSE_S + 0.01, food_z=-0.015, jaw=touching, lower=True)
     sway_y = person.sway_m(t + Person.BITE_CLOSE_S + 0.01 - DT)[1]
     gap = Person.UPPER_INCISORS_Y_M + 0.004
-    assert action.neck_offset_m[1] - sway_y == pytest.approx(-gap, abs=2e-4)
+    assert action.neck_offset_m[1] - sway_y - head_y == pytest.approx(-gap, abs=2e-4)
     assert action.neck_offset_m[1] < neck_y_before
     # the upper teeth never arrived: after the head has settled the jaw closes firmly again
     late = t + Person.BITE_CLOSE_S + Person.NECK_SETTLE_S + 0.1
@@ -78,6 +83,20 @@ def test_the_jaw_rests_lightly_on_the_food_while_the_head_comes_down_then_closes
     assert person.state == MouthState.CLOSING
     action = person.act(percept(late, -0.015, jaw=touching, lower=True, upper=True))
     assert person.state == MouthState.CLAMPED and action.clamp
+
+
+def test_the_head_guides_the_food_to_the_middle_of_the_mouth_by_a_few_mm():
+    person = calm_person(guide_max_m=0.004, lean_speed_m_s=0.05)
+    far = run(person, 0.0, 0.5, food_z=0.03)
+    assert far.neck_offset_m[:2] - person.sway_m(0.5 - DT)[:2] == pytest.approx([0.0, 0.0], abs=1e-9)
+    # food 2 mm to the left and its top 4 mm under the lips' line: the head goes left and down, 4 mm at most
+    action = None
+    for t in np.arange(0.5, 0.7, DT):
+        food = np.array([0.002, -0.012, -0.001])
+        action = person.act(PersonPercept(float(t), food, food, -0.004, 0.02, 0.0, 0.5, True, False, False))
+    moved = action.neck_offset_m[:2] - person.sway_m(0.7 - DT)[:2]
+    assert np.linalg.norm(moved) == pytest.approx(0.004, abs=1e-4)
+    assert moved[0] > 0 and moved[1] < 0
 
 
 def lean_percepts(person: Person, t0: float, t1: float, food_z: float, speed: float) -> np.ndarray:
