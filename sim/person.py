@@ -166,6 +166,7 @@ class Person:
         self._head_drop_m = 0.0
         self._still_in_front_since: float | None = None
         self._leaning = False  # bringing the head to a fork that waited in front of the mouth
+        self._guide_from_m: np.ndarray | None = None  # (2,) head's x, y when guiding began
         self._lean_target_m = np.zeros(3)  # where the head is going, rest mouth frame
         self._lean_m = np.zeros(3)  # where it is on its way (rate-limited)
         self._last_t = 0.0
@@ -192,12 +193,16 @@ class Person:
 
     def _aim_guide(self, percept: PersonPercept) -> None:
         """Guiding: the head moves across (mouth x, y) to centre the food between the teeth, its top
-        under the upper incisors, by at most guide_max_m from rest; lips and teeth push the fork there."""
+        under the upper incisors, by at most guide_max_m from where it was; lips and teeth push the fork there."""
         food = percept.p_mouth_food_m
-        xy = self._lean_m[:2] + np.array([food[0], percept.food_top_mouth_m + self.FOOD_TOP_BELOW_INCISORS_M])
+        if self._guide_from_m is None:  # where the head was (at rest, or leaned in) when guiding began
+            self._guide_from_m = self._lean_m[:2].copy()
+        xy = self._lean_m[:2] - self._guide_from_m + np.array(
+            [food[0], percept.food_top_mouth_m + self.FOOD_TOP_BELOW_INCISORS_M])
         norm = float(np.linalg.norm(xy))
         if norm > self.params.guide_max_m:
             xy = xy * (self.params.guide_max_m / norm)
+        xy = self._guide_from_m + xy
         self._lean_target_m = np.array([xy[0], xy[1], self._lean_target_m[2]])
 
     def act(self, percept: PersonPercept) -> PersonAction:
