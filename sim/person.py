@@ -159,6 +159,7 @@ class Person:
         self.state = MouthState.CLOSED
         self._inside_since: float | None = None
         self._clamped_at: float | None = None
+        self._pulled_out_since: float | None = None  # the stuck bite's pull reached MAX_PULL_BACK_M
         self._closing_since = 0.0
         self._clamp_jaw_rad = 0.0
         self._jaw_rests = False  # the lower teeth have met the food during this bite
@@ -276,8 +277,13 @@ class Person:
         if self.state == MouthState.CLAMPED:
             if not percept.food_on_fork:
                 self.state = MouthState.CHEWING
-            elif t - self._clamped_at >= p.bite_hold_s:
-                self.state = MouthState.RELEASED
+            else:
+                # People give up on a stuck bite only after pulling as far (hence as hard) as they
+                # will: the hold time counts from when the head's pull reached its end.
+                if self._pulled_out_since is None and self._lean_m[2] <= -self.MAX_PULL_BACK_M + 1e-6:
+                    self._pulled_out_since = t
+                if self._pulled_out_since is not None and t - self._pulled_out_since >= p.bite_hold_s:
+                    self.state = MouthState.RELEASED
 
         if self.state in (MouthState.RETRACTED, MouthState.DECLINED):
             pass  # keeps the head back (or still) and the mouth closed

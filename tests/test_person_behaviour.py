@@ -119,3 +119,19 @@ def test_a_leaning_person_stops_where_the_food_gets_inside():
     lean_percepts(person, 0.0, 1.0, 0.03, speed=0.0)
     at_inside = lean_percepts(person, 1.0, 1.001, -0.006, speed=0.0)
     assert lean_percepts(person, 1.001, 1.5, -0.006, speed=0.0) == pytest.approx(at_inside, abs=1e-5)  # 10 um
+
+
+def test_a_stuck_bite_is_pulled_as_far_as_the_person_will_before_letting_go():
+    person = calm_person(bite_latency_s=0.3, bite_hold_s=1.0, lean_speed_m_s=0.06)
+    t = start_closing(person)
+    person.act(percept(t, -0.015, jaw=0.3, lower=True, upper=True))
+    assert person.state == MouthState.CLAMPED
+    t_clamp, released = t, None
+    for t in np.arange(t_clamp + DT, t_clamp + 6.0, DT):
+        person.act(percept(float(t), -0.015, jaw=0.3, lower=True, upper=True))  # the food stays on the fork
+        if person.state == MouthState.RELEASED:
+            released = float(t) - t_clamp
+            break
+    # the head draws back at 1.5 cm/s to 2.5 cm behind rest, then holds for bite_hold_s
+    pull_out_s = Person.MAX_PULL_BACK_M / Person.PULL_BACK_SPEED_M_S
+    assert released == pytest.approx(pull_out_s + 1.0, abs=0.05)
