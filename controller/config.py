@@ -9,7 +9,8 @@ import numpy as np
 
 from bitelab_data import DataFileError, data_path, load_named_tables, load_toml, require_keys
 
-_METHOD_KEYS = ("label", "entry_kP", "entry_kI_Hz", "exit_kP", "exit_kI_Hz", "entry_depth_m", "bite_timeout_s", "exit_on", "feeder")
+_METHOD_KEYS = ("label", "entry_kP", "entry_kI_Hz", "exit_kP", "exit_kI_Hz", "entry_depth_m", "bite_timeout_s", "exit_on", "feeder",
+                "exit_delay_s")
 EXIT_TRIGGERS = ("bite", "release")
 FEEDERS = ("robot", "caregiver")
 
@@ -28,6 +29,7 @@ class MethodConfig:
     bite_timeout_s: float
     exit_on: str = "bite"
     feeder: str = "robot"
+    exit_delay_s: float = 0.0  # from the bite's detection to the start of the exit (a human's reaction)
 
     def __post_init__(self) -> None:
         where = f"method {self.name!r}"
@@ -47,6 +49,8 @@ class MethodConfig:
             raise DataFileError(f"{where}: entry_depth_m={self.entry_depth_m} must be in [-0.1, 0.03] m")
         if not 0 < self.bite_timeout_s <= 30:
             raise DataFileError(f"{where}: bite_timeout_s={self.bite_timeout_s} must be in (0, 30] s")
+        if not 0 <= self.exit_delay_s <= 2:
+            raise DataFileError(f"{where}: exit_delay_s={self.exit_delay_s} must be in [0, 2] s")
 
     @property
     def in_mouth(self) -> bool:
@@ -66,6 +70,7 @@ def load_methods(path: Path | None = None) -> dict[str, MethodConfig]:
             bite_timeout_s=float(t["bite_timeout_s"]),
             exit_on=str(t["exit_on"]),
             feeder=str(t["feeder"]),
+            exit_delay_s=float(t["exit_delay_s"]),
         )
     return out
 

@@ -256,10 +256,13 @@ class FeedingController:
             if self.bite_time_s is None and bite_detected(f_mouth, self.params.bite_force_threshold_N):
                 self.bite_time_s = t
                 self._event(t, "bite_detected", f"F_y = {f_mouth[1]:+.2f} N")
-                if self.method.exit_on == "bite":
+                if self.method.exit_on == "bite" and self.method.exit_delay_s <= 0.0:
                     self._start_exit(t)
-                else:  # hold with the exit gains while the person takes the food off
+                elif self.method.exit_on == "release":  # hold with the exit gains while the person takes the food off
                     self._use_exit_gains(t)
+            elif self.bite_time_s is not None and self.method.exit_on == "bite":
+                if t - self.bite_time_s >= self.method.exit_delay_s:  # a caregiver's reaction to the bite
+                    self._start_exit(t)
             elif self.bite_time_s is not None:  # exit_on == "release": wait for the pull to end
                 quiet = float(np.linalg.norm(f_mouth)) < self.params.bite_force_threshold_N
                 self._quiet_since = (self._quiet_since or t) if quiet else None

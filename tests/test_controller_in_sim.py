@@ -130,3 +130,19 @@ def test_no_bite_times_out_then_exits():
     timeout = next(e.t_s for e in result.events if e.kind == "bite_timeout")
     assert timeout - wait == pytest.approx(1.5, abs=0.002)
     assert result.outcome.outcome == "bite_failure"
+
+
+@pytest.mark.parametrize("method_name, delay_s", [("ours", 0.0), ("human_oracle", METHODS["human_oracle"].exit_delay_s)])
+def test_exit_starts_after_the_feeders_reaction_to_the_bite(method_name, delay_s):
+    result = run_trial(TrialSpec(method_name, "strawberry", 0), None, perception="ground_truth")
+    bite = next(e.t_s for e in result.events if e.kind == "bite_detected")
+    exit_t = next(e.t_s for e in result.events if e.kind == "phase" and e.detail == "exit")
+    assert exit_t - bite == pytest.approx(delay_s, abs=0.002)
+    assert METHODS["human_oracle"].exit_delay_s >= 0.15  # a human's reaction time, not a robot's
+
+
+def test_exit_delay_outside_its_range_is_refused():
+    from bitelab_data import DataFileError
+
+    with pytest.raises(DataFileError, match=r"exit_delay_s=-0.1 must be in \[0, 2\] s"):
+        dataclasses.replace(METHODS["ours"], exit_delay_s=-0.1)
