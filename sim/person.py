@@ -162,7 +162,7 @@ class Person:
         self._pulled_out_since: float | None = None  # the stuck bite's pull reached MAX_PULL_BACK_M
         self._closing_since = 0.0
         self._clamp_jaw_rad = 0.0
-        self._jaw_rests = False  # the lower teeth have met the food during this bite
+        self._jaw_rests_since: float | None = None  # when the lower teeth met the food during this bite
         self._jaw_cmd_rad = 0.0  # the closing jaw's set point, moving at JAW_CLOSE_SPEED_RAD_S
         self._head_drop_m = 0.0
         self._still_in_front_since: float | None = None
@@ -255,7 +255,7 @@ class Person:
                 if t - self._inside_since >= p.bite_latency_s:
                     self.state = MouthState.CLOSING
                     self._closing_since = t
-                    self._jaw_rests = False
+                    self._jaw_rests_since = None
                     self._jaw_cmd_rad = percept.jaw_rad
                     # Bring the upper incisors down onto the food rather than lift it with the jaw.
                     gap = self.UPPER_INCISORS_Y_M - percept.food_top_mouth_m
@@ -265,7 +265,8 @@ class Person:
         if self.state == MouthState.CLOSING:
             # Tooth contact unloads the jaw closers (periodontal reflex): the jaw rests on the food
             # while the head comes down onto it, instead of lifting the food and the fork.
-            self._jaw_rests = self._jaw_rests or percept.food_touches_lower_teeth
+            if self._jaw_rests_since is None and percept.food_touches_lower_teeth:
+                self._jaw_rests_since = t
             if percept.food_touches_lower_teeth and percept.food_touches_upper_teeth:
                 self.state = MouthState.CLAMPED
                 self._clamped_at = t
@@ -315,7 +316,10 @@ class Person:
                 # Close until the teeth meet the food, then rest on it lightly while the head comes
                 # down; if that has not brought the upper teeth onto the food once the head has
                 # settled, the jaw closes firmly and lifts the food the rest of the way.
-                if self._jaw_rests and t - self._closing_since < self.BITE_CLOSE_S + self.NECK_SETTLE_S:
+                # (the head's drop is complete BITE_CLOSE_S after the bite starts, and settled NECK_SETTLE_S
+                # after that or after the teeth met the food, whichever is later)
+                if self._jaw_rests_since is not None and t - max(
+                        self._jaw_rests_since, self._closing_since + self.BITE_CLOSE_S) < self.NECK_SETTLE_S:
                     self._jaw_cmd_rad = percept.jaw_rad - self.JAW_CONTACT_RAD
                 else:
                     self._jaw_cmd_rad = max(-0.05, self._jaw_cmd_rad - self.JAW_CLOSE_SPEED_RAD_S * max(dt, 0.0))

@@ -135,3 +135,16 @@ def test_a_stuck_bite_is_pulled_as_far_as_the_person_will_before_letting_go():
     # the head draws back at 1.5 cm/s to 2.5 cm behind rest, then holds for bite_hold_s
     pull_out_s = Person.MAX_PULL_BACK_M / Person.PULL_BACK_SPEED_M_S
     assert released == pytest.approx(pull_out_s + 1.0, abs=0.05)
+
+
+def test_a_jaw_that_meets_the_food_late_still_rests_on_it_first():
+    person = calm_person(bite_latency_s=0.3)
+    t = start_closing(person)
+    open_rad = person.params.mouth_open_rad
+    run(person, t, t + 0.5, food_z=-0.015, jaw=open_rad)  # a thin food: the jaw closes for 0.5 s before touching
+    touching = open_rad - 0.3
+    action = run(person, t + 0.5, t + 0.5 + Person.NECK_SETTLE_S - 0.01, food_z=-0.015, jaw=touching, lower=True)
+    assert action.jaw_target_rad == pytest.approx(touching - Person.JAW_CONTACT_RAD, abs=1e-9)
+    action = run(person, t + 0.5 + Person.NECK_SETTLE_S, t + 0.5 + Person.NECK_SETTLE_S + 0.1, food_z=-0.015,
+                 jaw=touching, lower=True)
+    assert action.jaw_target_rad < touching - 0.05  # then closes firmly
