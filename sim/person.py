@@ -134,13 +134,16 @@ class Person:
     LEAN_FOOD_DEPTH_M = 0.012  # leaning in, a person brings the food's centre this far behind the lips
     FOOD_TOP_BELOW_INCISORS_M = 0.001
     CLAMP_SQUEEZE_RAD = 0.04  # once the teeth meet the food the jaw squeezes, it does not keep closing
-    JAW_CONTACT_RAD = 0.005  # resting on the food, the jaw closers hold it lightly (~0.4 N at the incisors)
+    # Resting on the food, the jaw closers hold it lightly: the scene's jaw_m servo (kp 6 N m/rad) at
+    # 0.005 rad is 0.03 N m, ~0.4 N at the incisors' 68 mm lever.
+    JAW_CONTACT_RAD = 0.005
+    JAW_CLOSED_RAD = -0.05  # a set point below the jaw's -0.02 rad limit: close until something stops it
     # A controlled bite closes at ~40 mm/s at the incisors and slows to touch the food (closing speeds
     # in biting and chewing ~30-150 mm/s, e.g. Gibbs et al. 1981): 0.6 rad/s with the 68 mm lever.
     JAW_CLOSE_SPEED_RAD_S = 0.6
     NECK_SETTLE_S = 0.15  # the head's drop arrives ~2 neck time constants (kv/kp ~ 80 ms) after its command
 
-    GUIDE_DISTANCE_M = 0.01  # the lips feel the food this close and the head starts to guide it in
+    GUIDE_DISTANCE_M = 0.01  # assumed: the lips feel the food this close and the head starts to guide it in
     RETRACT_DECISION_DISTANCE_M = 0.06  # the person decides whether to trust the fork this close
     RETRACT_M = 0.03  # how far the head goes back on a retraction
 
@@ -186,20 +189,21 @@ class Person:
     def _aim_lean(self, percept: PersonPercept) -> None:
         """Lean target: the food's centre LEAN_FOOD_DEPTH_M behind the lips, under the upper incisors
         (forward only, within the person's reach)."""
-        food = percept.p_mouth_food_m
-        want = self._lean_m + np.array([food[0], percept.food_top_mouth_m + self.FOOD_TOP_BELOW_INCISORS_M,
-                                        max(0.0, food[2] + self.LEAN_FOOD_DEPTH_M)])
+        x, y = self._centring_m(percept)
+        want = self._lean_m + np.array([x, y, max(0.0, percept.p_mouth_food_m[2] + self.LEAN_FOOD_DEPTH_M)])
         norm = float(np.linalg.norm(want))
         self._lean_target_m = want * min(1.0, self.params.lean_max_m / norm) if norm > 0 else want
 
+    def _centring_m(self, percept: PersonPercept) -> tuple[float, float]:
+        """Head move (mouth x, y) that centres the food between the teeth with its top under the incisors."""
+        return float(percept.p_mouth_food_m[0]), percept.food_top_mouth_m + self.FOOD_TOP_BELOW_INCISORS_M
+
     def _aim_guide(self, percept: PersonPercept) -> None:
-        """Guiding: the head moves across (mouth x, y) to centre the food between the teeth, its top
-        under the upper incisors, by at most guide_max_m from where it was; lips and teeth push the fork there."""
-        food = percept.p_mouth_food_m
+        """Guiding: the head moves across the mouth axis (x, y) to centre the food between the teeth, by
+        at most guide_max_m from where it was; where lips or teeth touch the fork, they push it along."""
         if self._guide_from_m is None:  # where the head was (at rest, or leaned in) when guiding began
             self._guide_from_m = self._lean_m[:2].copy()
-        xy = self._lean_m[:2] - self._guide_from_m + np.array(
-            [food[0], percept.food_top_mouth_m + self.FOOD_TOP_BELOW_INCISORS_M])
+        xy = self._lean_m[:2] - self._guide_from_m + np.array(self._centring_m(percept))
         norm = float(np.linalg.norm(xy))
         if norm > self.params.guide_max_m:
             xy = xy * (self.params.guide_max_m / norm)
@@ -314,15 +318,14 @@ class Person:
             neck = neck + np.array([0.0, -drop, 0.0])
             if self.state == MouthState.CLOSING:
                 # Close until the teeth meet the food, then rest on it lightly while the head comes
-                # down; if that has not brought the upper teeth onto the food once the head has
-                # settled, the jaw closes firmly and lifts the food the rest of the way.
-                # (the head's drop is complete BITE_CLOSE_S after the bite starts, and settled NECK_SETTLE_S
-                # after that or after the teeth met the food, whichever is later)
+                # down (the drop is complete BITE_CLOSE_S after the bite starts); if the upper teeth
+                # are not on the food NECK_SETTLE_S after that or after the contact, whichever is
+                # later, the jaw closes firmly and lifts the food the rest of the way.
                 if self._jaw_rests_since is not None and t - max(
                         self._jaw_rests_since, self._closing_since + self.BITE_CLOSE_S) < self.NECK_SETTLE_S:
                     self._jaw_cmd_rad = percept.jaw_rad - self.JAW_CONTACT_RAD
                 else:
-                    self._jaw_cmd_rad = max(-0.05, self._jaw_cmd_rad - self.JAW_CLOSE_SPEED_RAD_S * max(dt, 0.0))
+                    self._jaw_cmd_rad = max(self.JAW_CLOSED_RAD, self._jaw_cmd_rad - self.JAW_CLOSE_SPEED_RAD_S * max(dt, 0.0))
                 jaw = self._jaw_cmd_rad
         elif self.state == MouthState.CHEWING:
             jaw, clamp = self._clamp_jaw_rad, True  # the food stays in the closed mouth
