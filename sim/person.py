@@ -107,6 +107,9 @@ class PersonPercept:
     food_on_fork: bool
     food_touches_upper_teeth: bool
     food_touches_lower_teeth: bool
+    # Where the head is (felt), as an offset from rest in the rest mouth frame (3,); None: where it
+    # was commanded (scripted percepts without a body).
+    neck_offset_m: np.ndarray | None = None
 
 
 @dataclass(frozen=True)
@@ -190,9 +193,16 @@ class Person:
         """Lean target: the food's centre LEAN_FOOD_DEPTH_M behind the lips, under the upper incisors
         (forward only, within the person's reach)."""
         x, y = self._centring_m(percept)
-        want = self._lean_m + np.array([x, y, max(0.0, percept.p_mouth_food_m[2] + self.LEAN_FOOD_DEPTH_M)])
+        want = self._felt_head_m(percept) + np.array([x, y, max(0.0, percept.p_mouth_food_m[2] + self.LEAN_FOOD_DEPTH_M)])
         norm = float(np.linalg.norm(want))
         self._lean_target_m = want * min(1.0, self.params.lean_max_m / norm) if norm > 0 else want
+
+    def _felt_head_m(self, percept: PersonPercept) -> np.ndarray:
+        """Where the head is, as a lean offset (3,): the food is seen from there, not from the set point
+        the neck is still moving to."""
+        if percept.neck_offset_m is None:
+            return self._lean_m
+        return percept.neck_offset_m - self.sway_m(percept.t_s)
 
     def _centring_m(self, percept: PersonPercept) -> tuple[float, float]:
         """Head move (mouth x, y) that centres the food between the teeth with its top under the incisors."""
@@ -201,9 +211,10 @@ class Person:
     def _aim_guide(self, percept: PersonPercept) -> None:
         """Guiding: the head moves across the mouth axis (x, y) to centre the food between the teeth, by
         at most guide_max_m from where it was; where lips or teeth touch the fork, they push it along."""
+        head = self._felt_head_m(percept)[:2]
         if self._guide_from_m is None:  # where the head was (at rest, or leaned in) when guiding began
-            self._guide_from_m = self._lean_m[:2].copy()
-        xy = self._lean_m[:2] - self._guide_from_m + np.array(self._centring_m(percept))
+            self._guide_from_m = head.copy()
+        xy = head - self._guide_from_m + np.array(self._centring_m(percept))
         norm = float(np.linalg.norm(xy))
         if norm > self.params.guide_max_m:
             xy = xy * (self.params.guide_max_m / norm)
@@ -251,8 +262,10 @@ class Person:
         if self.state == MouthState.OPEN and not self._leaning and food[2] < self.GUIDE_DISTANCE_M and percept.food_on_fork:
             self._aim_guide(percept)
         if self.state == MouthState.OPEN and food_inside and self._leaning:
-            self._leaning = False  # the food is in: stop where the head is
-            self._lean_target_m = self._lean_m.copy()
+            # The food is in: finish the lean to this aim and stop aiming (a fork that enters while
+            # the head comes must not draw it on).
+            self._leaning = False
+            self._aim_lean(percept)
         if self.state == MouthState.OPEN:
             if food_inside and still:
                 self._inside_since = t if self._inside_since is None else self._inside_since
@@ -261,7 +274,10 @@ class Person:
                     self._closing_since = t
                     self._jaw_rests_since = None
                     self._jaw_cmd_rad = percept.jaw_rad
-                    # Bring the upper incisors down onto the food rather than lift it with the jaw.
+                    # The head stops where it is and brings the upper incisors down onto the food
+                    # rather than lift the food with the jaw.
+                    self._lean_m = self._felt_head_m(percept).copy()
+                    self._lean_target_m = self._lean_m.copy()
                     gap = self.UPPER_INCISORS_Y_M - percept.food_top_mouth_m
                     self._head_drop_m = float(np.clip(gap, 0.0, self.MAX_BITE_HEAD_DROP_M))
             else:

@@ -93,6 +93,7 @@ class FeedingSim:
         self._arm_act = np.array([m.actuator(f"tau{i}").id for i in range(1, 8)])
         self._wrist_act = np.array([m.actuator(n).id for n in ("scoop_servo", "twirl_servo")])
         self._neck_act = np.array([m.actuator(n).id for n in NECK_ACTUATORS])
+        self._neck_qadr = np.array([m.joint(m.actuator(n).trnid[0]).qposadr[0] for n in NECK_ACTUATORS])
         self._jaw_act = m.actuator("jaw_m").id
         neck_z = m.actuator("neck_z_m").id
         m.actuator_forcerange[neck_z] = [-person.pull_max_N, person.pull_max_N]  # this person's pull strength
@@ -200,6 +201,7 @@ class FeedingSim:
             jaw_rad=float(d.qpos[self._jaw_qadr]),
             food_on_fork=bool(d.eq_active[self._eq_fork_food]) and not self.food_broken,
             food_touches_upper_teeth=upper, food_touches_lower_teeth=lower,
+            neck_offset_m=d.qpos[self._neck_qadr],
         )
         action = self.person.act(percept)
         d.ctrl[self._neck_act] = action.neck_offset_m
