@@ -20,6 +20,10 @@ CONTACT_GROUPS = {
 }
 JERK_RATE_HZ = 20.0  # jerk as a person perceives it: the path averaged to 20 Hz (voluntary-motion band,
 # Flash & Hogan 1985) before differentiating three times; at 1 kHz sensor-level vibration would dominate
+# Jerk is felt where the fork is close to the face: within ~10 cm of it, the near-face space whose
+# intrusions trigger defensive reactions (Graziano & Cooke 2006, Neuropsychologia 44). Farther out,
+# the planned arc's motion is seen, not felt.
+NEAR_FACE_RADIUS_M = 0.1
 PERSONAL_SPACE_RADIUS_M = 0.45  # arm links closer than this to the mouth intrude (Hall's "intimate"
 # zone reaches 0.45 m; Belkhale et al. 2021 penalise the arm near the head)
 INTRUSION_BODIES = ("link3", "link4", "link5", "link6", "link7", "hand")
@@ -68,8 +72,11 @@ def rms(x: np.ndarray) -> float:
     return float(math.sqrt(np.mean(np.square(x)))) if len(x) else 0.0
 
 
-def fork_jerk_rms(t_s: np.ndarray, p_world_m: np.ndarray) -> float:
-    """RMS jerk (m/s^3) of the fork tip, from positions averaged to JERK_RATE_HZ."""
+def fork_jerk_rms(t_s: np.ndarray, p_world_m: np.ndarray, near: np.ndarray | None = None) -> float:
+    """RMS jerk (m/s^3) of the fork tip, from positions averaged to JERK_RATE_HZ.
+
+    near: (N,) bool, the ticks that count (e.g. the fork near the face); the path is differentiated
+    as a whole, and a jerk sample counts if the middle of its four blocks is near."""
     if len(t_s) < 8:
         return 0.0
     dt = float(t_s[1] - t_s[0])
@@ -78,8 +85,11 @@ def fork_jerk_rms(t_s: np.ndarray, p_world_m: np.ndarray) -> float:
     if n < 5:
         return 0.0
     p = p_world_m[: n * k].reshape(n, k, 3).mean(axis=1)
-    jerk = np.diff(p, n=3, axis=0) / (k * dt) ** 3
-    return rms(np.linalg.norm(jerk, axis=1))
+    jerk = np.linalg.norm(np.diff(p, n=3, axis=0), axis=1) / (k * dt) ** 3
+    if near is not None:
+        block_near = near[: n * k].reshape(n, k).mean(axis=1) >= 0.5
+        jerk = jerk[block_near[1:-2] & block_near[2:-1]]
+    return rms(jerk)
 
 
 def experience_measures(*, t_s: np.ndarray, moving: np.ndarray, p_fork_m: np.ndarray, p_fork_desired_m: np.ndarray,
@@ -92,6 +102,7 @@ def experience_measures(*, t_s: np.ndarray, moving: np.ndarray, p_fork_m: np.nda
     arm_points_m: (M, K, 3) arm link origins sampled over the trial, for personal-space intrusion.
     """
     g = {name: i for i, name in enumerate(contacts.groups)}
+    near_face = np.linalg.norm(p_fork_m[moving] - p_mouth_m[moving], axis=1) < NEAR_FACE_RADIUS_M
     deviation = np.linalg.norm(p_fork_m[moving] - p_fork_desired_m[moving], axis=1) if len(moving) else np.zeros(0)
     head = np.linalg.norm(p_mouth_m - p_mouth_rest_m, axis=1)
     if arm_points_m.size:
@@ -107,7 +118,7 @@ def experience_measures(*, t_s: np.ndarray, moving: np.ndarray, p_fork_m: np.nda
         "teeth_force_impulse_Ns": float(contacts.impulse_Ns[g["teeth"]]),
         "palate_force_peak_N": float(contacts.peak_N[g["palate"]]),
         "face_force_peak_N": float(contacts.peak_N[g["face"]]),
-        "fork_jerk_rms_m_s3": fork_jerk_rms(t_s[moving], p_fork_m[moving]),
+        "fork_jerk_rms_m_s3": fork_jerk_rms(t_s[moving], p_fork_m[moving], near_face),
         "fork_jitter_rms_m": rms(deviation),
         "head_displacement_max_m": float(head.max()) if len(head) else 0.0,
         "time_to_bite_s": float(time_to_bite),
