@@ -17,6 +17,8 @@ import collections
 import concurrent.futures
 import time
 
+import numpy as np
+
 from study.protocol import ParticipantPlan, load_protocol, make_plan
 from study.trial import TrialSpec, run_trial
 
@@ -26,8 +28,13 @@ PAPER = {  # the paper's Table (66 trials per method): success, bite failure, dr
 }
 
 
-def run_participant(pplan: ParticipantPlan, perception: str | None) -> list[tuple[str, str, str, str, str]]:
-    """(participant, food, method, outcome, cause) for each counted trial, in session order."""
+# Experience measures summarised per method (median over its trials): what differs in what people feel.
+EXPERIENCE_COLUMNS = ("fork_jerk_rms_m_s3", "fork_jitter_rms_m", "lip_force_peak_N", "teeth_force_peak_N",
+                      "head_displacement_max_m", "pull_off_force_N")
+
+
+def run_participant(pplan: ParticipantPlan, perception: str | None) -> list[tuple[str, str, str, str, str, dict]]:
+    """(participant, food, method, outcome, cause, experience) for each counted trial, in session order."""
     rows, trust = [], None
     for pt in pplan.trials:
         if pt.extra:
@@ -35,7 +42,7 @@ def run_participant(pplan: ParticipantPlan, perception: str | None) -> list[tupl
         r = run_trial(TrialSpec(pt.method, pt.food, pt.seed, pplan.person_seed), None, perception=perception,
                       trust=trust)
         trust = r.experience.get("trust_after", trust)
-        rows.append((pplan.participant, pt.food, pt.method, r.outcome.outcome, r.outcome.cause))
+        rows.append((pplan.participant, pt.food, pt.method, r.outcome.outcome, r.outcome.cause, r.experience))
     return rows
 
 
@@ -52,12 +59,15 @@ def main() -> None:
     plan = make_plan(protocol, args.seed)
     t0 = time.perf_counter()
     counts = {m: collections.Counter() for m in protocol.methods}
+    felt = {m: collections.defaultdict(list) for m in protocol.methods}
     with concurrent.futures.ProcessPoolExecutor(max_workers=args.jobs) as pool:
         futures = [pool.submit(run_participant, pp, args.perception) for pp in plan.participants]
         for future in futures:
-            for pid, food, method, outcome, cause in future.result():
+            for pid, food, method, outcome, cause, experience in future.result():
                 counts[method][outcome] += 1
                 counts[method][f"cause:{cause}"] += 1
+                for column in EXPERIENCE_COLUMNS:
+                    felt[method][column].append(experience.get(column, float("nan")))
                 print(f"{pid} {food:14s} {method:14s} {outcome:13s} {cause}", flush=True)
     n = protocol.participants * protocol.foods_per_participant * protocol.repetitions
     print(f"\n{len(plan.participants)} participants, seed {args.seed}, {time.perf_counter() - t0:.0f} s")
@@ -71,6 +81,9 @@ def main() -> None:
         causes = {k[6:]: v for k, v in c.items() if k.startswith("cause:") and k != "cause:"}
         if causes:
             print(f"{'':14s} causes: {causes}")
+    print(f"\nmedian per method: {', '.join(EXPERIENCE_COLUMNS)}")
+    for m in sorted(protocol.methods):
+        print(f"{m:14s} " + " ".join(f"{np.nanmedian(felt[m][c]):8.3f}" for c in EXPERIENCE_COLUMNS))
 
 
 if __name__ == "__main__":
