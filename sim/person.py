@@ -125,9 +125,7 @@ class Person:
     """Behaviour of one participant over one trial."""
 
     APPROACH_OPEN_DISTANCE_M = 0.12  # opens the mouth when the fork comes this close
-    # The food is inside, between the teeth, once its centre has reached the upper incisors' labial face
-    # (10 mm behind the lips in data/scene.xml): only then can the incisors close on it.
-    INSIDE_DEPTH_M = 0.010
+    INSIDE_DEPTH_M = 0.004  # food centre this far behind the lips counts as inside
     STILL_SPEED_M_S = 0.01  # people bite once the food in the mouth has (nearly) stopped moving
     WAITING_SPEED_M_S = 0.003  # ... but lean in only to a fork that clearly waits for them
     UPPER_INCISORS_Y_M = 0.0015  # incisal edge above the lips' line (the scene's upper_teeth)

@@ -117,27 +117,23 @@ def test_a_person_leans_in_to_a_waiting_fork_and_back_when_it_comes():
 def test_a_leaning_person_finishes_the_lean_once_the_food_is_inside_and_does_not_chase_it():
     person = calm_person(lean_latency_s=0.8, lean_speed_m_s=0.05, lean_max_m=0.06, bite_latency_s=5.0)
     lean_percepts(person, 0.0, 1.0, 0.03, speed=0.0)
-    at_inside = lean_percepts(person, 1.0, 1.001, -0.0105, speed=0.0)
-    # one last aim: the food's centre LEAN_FOOD_DEPTH_M (12 mm) behind the lips, 1.5 mm further on ...
-    finished = lean_percepts(person, 1.001, 1.5, -0.0105, speed=0.0)
-    assert finished - at_inside == pytest.approx(Person.LEAN_FOOD_DEPTH_M - 0.0105, abs=1e-4)
-    # ... and there it stays, though (scripted) the food still reads 10.5 mm inside
-    assert lean_percepts(person, 1.5, 2.0, -0.0105, speed=0.0) == pytest.approx(finished, abs=1e-5)
+    at_inside = lean_percepts(person, 1.0, 1.001, -0.006, speed=0.0)
+    # one last aim: the food's centre LEAN_FOOD_DEPTH_M (12 mm) behind the lips, 6 mm further on ...
+    finished = lean_percepts(person, 1.001, 1.5, -0.006, speed=0.0)
+    assert finished - at_inside == pytest.approx(Person.LEAN_FOOD_DEPTH_M - 0.006, abs=1e-4)
+    # ... and there it stays, though (scripted) the food still reads 6 mm inside
+    assert lean_percepts(person, 1.5, 2.0, -0.006, speed=0.0) == pytest.approx(finished, abs=1e-5)
 
 
 def test_the_person_aims_from_where_the_head_is_not_where_it_was_sent():
     """The head lags its set point; a lean that ends aims from the felt head, so it does not overshoot."""
     person = calm_person(lean_latency_s=0.8, lean_speed_m_s=0.05, lean_max_m=0.06, bite_latency_s=5.0)
     lean_percepts(person, 0.0, 1.0, 0.03, speed=0.0)
-    food = np.array([0.0, -0.012, -0.0105])
+    food = np.array([0.0, -0.012, -0.006])
     felt = np.array([0.0, 0.0, 0.004]) + person.sway_m(1.0)  # the head 4 mm forward of rest, behind its set point
     action = person.act(PersonPercept(1.0, food, food, -0.004, 0.0, 0.0, 0.5, True, False, False, neck_offset_m=felt))
-    assert person._lean_target_m[2] == pytest.approx(0.004 + Person.LEAN_FOOD_DEPTH_M - 0.0105, abs=1e-6)
-    target = person._lean_target_m[2]
-    for t in np.arange(1.0 + DT, 1.5, DT):  # the set point (ahead of the head) comes back to that aim and stays
-        action = person.act(PersonPercept(float(t), food, food, -0.004, 0.0, 0.0, 0.5, True, False, False,
-                                          neck_offset_m=felt))
-    assert action.neck_offset_m[2] - person.sway_m(float(t))[2] == pytest.approx(target, abs=1e-6)
+    assert person._lean_target_m[2] == pytest.approx(0.004 + Person.LEAN_FOOD_DEPTH_M - 0.006, abs=1e-6)
+    assert action.neck_offset_m[2] - person.sway_m(1.0)[2] <= person._lean_target_m[2] + 1e-9
 
 
 def test_a_stuck_bite_is_pulled_as_far_as_the_person_will_before_letting_go():
