@@ -76,7 +76,8 @@ def fork_jerk_rms(t_s: np.ndarray, p_world_m: np.ndarray, near: np.ndarray | Non
     """RMS jerk (m/s^3) of the fork tip, from positions averaged to JERK_RATE_HZ.
 
     near: (N,) bool, the ticks that count (e.g. the fork near the face); the path is differentiated
-    as a whole, and a jerk sample counts if the middle of its four blocks is near."""
+    as a whole, and a jerk sample (a third difference over four 20 Hz blocks) counts if both of its
+    middle blocks are mostly near."""
     if len(t_s) < 8:
         return 0.0
     dt = float(t_s[1] - t_s[0])
