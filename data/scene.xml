@@ -158,7 +158,11 @@
       <geom name="nose" type="box" pos="0 0.045 -0.005" size="0.012 0.02 0.012"/>
       <geom name="cheek_l" type="box" pos="0.047 -0.012 -0.035" size="0.012 0.028 0.028"/>
       <geom name="cheek_r" type="box" pos="-0.047 -0.012 -0.035" size="0.012 0.028 0.028"/>
-      <geom name="upper_lip" type="capsule" fromto="-0.024 0.008 -0.004 0.024 0.008 -0.004" size="0.006" rgba="0.78 0.42 0.42 1"/>
+      <!-- The upper lip slides down over the incisors to close on the fork (upper_lip_m below). -->
+      <body name="upper_lip" gravcomp="1">
+        <joint name="upper_lip" type="slide" axis="0 1 0" range="-0.005 0" damping="0.1"/>
+        <geom name="upper_lip" type="capsule" fromto="-0.024 0.008 -0.004 0.024 0.008 -0.004" size="0.006" mass="0.005" rgba="0.78 0.42 0.42 1"/>
+      </body>
       <!-- Incisal edges 1.5 mm above / below the closed lips' line (the upper lip covers ~2 mm of the incisors). -->
       <geom name="upper_teeth" class="teeth" type="box" pos="0 0.0065 -0.013" size="0.02 0.005 0.003"/>
       <geom name="palate" type="box" pos="0 0.018 -0.042" size="0.022 0.004 0.026"/>
@@ -216,6 +220,10 @@
          at the incisors: jaw-closing velocities in biting and chewing are ~50-150 mm/s (e.g.
          Gibbs et al. 1981, J Prosthet Dent 46; Ostry & Munhall 1994, J Neurophysiol 71). -->
     <position name="jaw_m" joint="jaw" kp="6" kv="0.1" forcerange="-0.15 0.15"/>
+    <!-- The upper lip closing on what is under it: stiff enough (1 mm short of its set point is
+         1 N) that its push is its force limit, which sim/world.py sets per participant
+         (participants.toml mouth.lip_press_N). -->
+    <position name="upper_lip_m" joint="upper_lip" kp="1000" kv="2" forcerange="-0.2 0.2"/>
   </actuator>
 
   <sensor>

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import math
+
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -56,6 +58,16 @@ class FoodSpec:
     @property
     def fragile(self) -> bool:
         return self.break_force_N > 0
+
+    def extent_m(self, u_food: np.ndarray) -> float:
+        """How far the surface reaches from the centre along the unit direction u_food (food body
+        frame): the support function of the food's geom (the cylinder's axis is body x)."""
+        a, u = np.asarray(self.half_extents_m), np.asarray(u_food, dtype=float)
+        if self.geom == "ellipsoid":
+            return float(np.linalg.norm(a * u))
+        if self.geom == "box":
+            return float(a @ np.abs(u))
+        return float(a[0] * abs(u[0]) + a[1] * math.hypot(u[1], u[2]))
 
     def center_in_fork_m(self, lateral_offset_m: float = 0.0) -> np.ndarray:
         """Food centre in the fork-tip frame: the tines reach skewer_depth into it."""

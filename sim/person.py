@@ -58,6 +58,7 @@ class PersonParams:
     trust_loss_failure: float = 0.1
     trust_loss_per_excess: float = 0.05
     guide_max_m: float = 0.003
+    lip_press_N: float = 0.2
 
     @staticmethod
     def draw(rng: np.random.Generator, priors_path: Path | None = None) -> "PersonParams":
@@ -78,7 +79,9 @@ class PersonParams:
             sway_freq_hz=tuple(float(f) for f in rng.uniform(0.1, 0.5, 3)),
             sway_phase_rad=tuple(float(p) for p in rng.uniform(0, 2 * np.pi, 3)),
             **{field: _draw(trust.get(key), rng, f"{path}: trust.{key}") for field, key in _TRUST_FIELDS},
-            guide_max_m=_draw(head.get("guide_max_m"), rng, f"{path}: head.guide_max_m"),  # drawn last: keeps the others
+            # drawn last, in the order they were added: a new prior leaves every earlier draw as it was
+            guide_max_m=_draw(head.get("guide_max_m"), rng, f"{path}: head.guide_max_m"),
+            lip_press_N=_draw(mouth.get("lip_press_N"), rng, f"{path}: mouth.lip_press_N"),
         )
 
 
@@ -119,6 +122,7 @@ class PersonAction:
     neck_offset_m: np.ndarray  # (3,) [x, y, z] of the head in its rest mouth frame
     jaw_target_rad: float
     clamp: bool  # the teeth grip the food (the sim welds food to jaw while True)
+    upper_lip_m: float = 0.0  # upper lip's set point below its rest (<= 0); its push is force-limited
 
 
 class Person:
@@ -130,7 +134,13 @@ class Person:
     WAITING_SPEED_M_S = 0.003  # ... but lean in only to a fork that clearly waits for them
     UPPER_INCISORS_Y_M = 0.0015  # incisal edge above the lips' line (the scene's upper_teeth)
     MAX_BITE_HEAD_DROP_M = 0.008  # the head comes down onto the food by at most this much
-    BITE_CLOSE_S = 0.2  # the jaw and head close on the food within ~200 ms
+    # Head and jaw close together: head-neck flexion accompanies jaw closing, in time with it (Zafar,
+    # Nordh & Eriksson 2000, J Oral Rehabil 27), so the head's drop is spread over the jaw's closing
+    # down to the food's height (the incisal edges 3 mm apart when closed, the scene's teeth; 68 mm
+    # condyle-to-incisor lever) ...
+    INCISAL_GAP_M = 0.003
+    INCISOR_LEVER_M = 0.068
+    BITE_CLOSE_S = 0.2  # ... and, once the lower teeth are on the food, is complete within ~200 ms
     PULL_BACK_SPEED_M_S = 0.015  # with the food in the teeth the head draws back slowly (assumed ~1-2 cm/s)
     PULL_HARDER_M_S = 0.02  # a stuck bite is pulled further back at 2 cm/s ...
     MAX_PULL_BACK_M = 0.025  # ... up to 2.5 cm behind the rest pose
@@ -144,6 +154,10 @@ class Person:
     # A controlled bite closes at ~40 mm/s at the incisors and slows to touch the food (closing speeds
     # in biting and chewing ~30-150 mm/s, e.g. Gibbs et al. 1981): 0.6 rad/s with the 68 mm lever.
     JAW_CLOSE_SPEED_RAD_S = 0.6
+    # The upper lip closes on the fork with the bite: its set point is the end of its travel (the
+    # scene's upper_lip joint, 5 mm over the incisors), so it rests on what it meets with the
+    # participant's lip_press_N (the servo's force limit).
+    LIP_CLOSED_M = -0.005
     NECK_SETTLE_S = 0.15  # the head's drop arrives ~2 neck time constants (kv/kp ~ 80 ms) after its command
 
     GUIDE_DISTANCE_M = 0.01  # assumed: the lips feel the food this close and the head starts to guide it in
@@ -171,6 +185,8 @@ class Person:
         self._jaw_rests_since: float | None = None  # when the lower teeth met the food during this bite
         self._jaw_cmd_rad = 0.0  # the closing jaw's set point, moving at JAW_CLOSE_SPEED_RAD_S
         self._head_drop_m = 0.0
+        self._jaw_close_from_rad = 0.0  # the jaw when the bite started
+        self._jaw_meets_food_rad = 0.0  # the jaw angle whose incisal opening is the food's height
         self._still_in_front_since: float | None = None
         self._leaning = False  # bringing the head to a fork that waited in front of the mouth
         self._guide_from_m: np.ndarray | None = None  # (2,) head's x, y when guiding began
@@ -220,6 +236,14 @@ class Person:
             xy = xy * (self.params.guide_max_m / norm)
         xy = self._guide_from_m + xy
         self._lean_target_m = np.array([xy[0], xy[1], self._lean_target_m[2]])
+
+    def _drop_progress(self, t_s: float, jaw_rad: float) -> float:
+        """How much of the bite's head drop is done, 0..1: as far as the jaw has closed towards the
+        food's height, and all of it BITE_CLOSE_S after the lower teeth met the food."""
+        span = self._jaw_close_from_rad - self._jaw_meets_food_rad
+        with_jaw = 1.0 if span <= 0.0 else (self._jaw_close_from_rad - jaw_rad) / span
+        after_touch = 0.0 if self._jaw_rests_since is None else (t_s - self._jaw_rests_since) / self.BITE_CLOSE_S
+        return float(np.clip(max(with_jaw, after_touch), 0.0, 1.0))
 
     def act(self, percept: PersonPercept) -> PersonAction:
         p = self.params
@@ -280,6 +304,9 @@ class Person:
                     self._lean_target_m = self._lean_m.copy()
                     gap = self.UPPER_INCISORS_Y_M - percept.food_top_mouth_m
                     self._head_drop_m = float(np.clip(gap, 0.0, self.MAX_BITE_HEAD_DROP_M))
+                    height = 2.0 * (percept.food_top_mouth_m - food[1])
+                    self._jaw_close_from_rad = percept.jaw_rad
+                    self._jaw_meets_food_rad = max(0.0, (height - self.INCISAL_GAP_M) / self.INCISOR_LEVER_M)
             else:
                 self._inside_since = None
         if self.state == MouthState.CLOSING:
@@ -330,15 +357,13 @@ class Person:
             # close until the teeth meet the food, then squeeze (the actuator's force limit caps it)
             jaw = self._clamp_jaw_rad
             clamp = self.state == MouthState.CLAMPED
-            drop = self._head_drop_m * min(1.0, (t - self._closing_since) / self.BITE_CLOSE_S)
-            neck = neck + np.array([0.0, -drop, 0.0])
+            neck = neck + np.array([0.0, -self._head_drop_m * self._drop_progress(t, percept.jaw_rad), 0.0])
             if self.state == MouthState.CLOSING:
                 # Close until the teeth meet the food, then rest on it lightly while the head comes
-                # down (the drop is complete BITE_CLOSE_S after the bite starts); if the upper teeth
-                # are not on the food NECK_SETTLE_S after that or after the contact, whichever is
-                # later, the jaw closes firmly and lifts the food the rest of the way.
-                if self._jaw_rests_since is not None and t - max(
-                        self._jaw_rests_since, self._closing_since + self.BITE_CLOSE_S) < self.NECK_SETTLE_S:
+                # down; if the upper teeth are not on the food NECK_SETTLE_S after the drop is
+                # complete, the jaw closes firmly and lifts the food the rest of the way.
+                if self._jaw_rests_since is not None and t - (
+                        self._jaw_rests_since + self.BITE_CLOSE_S) < self.NECK_SETTLE_S:
                     self._jaw_cmd_rad = percept.jaw_rad - self.JAW_CONTACT_RAD
                 else:
                     self._jaw_cmd_rad = max(self.JAW_CLOSED_RAD, self._jaw_cmd_rad - self.JAW_CLOSE_SPEED_RAD_S * max(dt, 0.0))
@@ -347,7 +372,8 @@ class Person:
             jaw, clamp = self._clamp_jaw_rad, True  # the food stays in the closed mouth
         elif self.state == MouthState.RELEASED:
             jaw = p.mouth_open_rad
-        return PersonAction(neck_offset_m=neck, jaw_target_rad=jaw, clamp=clamp)
+        lip = self.LIP_CLOSED_M if self.state in (MouthState.CLOSING, MouthState.CLAMPED, MouthState.CHEWING) else 0.0
+        return PersonAction(neck_offset_m=neck, jaw_target_rad=jaw, clamp=clamp, upper_lip_m=lip)
 
 
 def update_trust(params: PersonParams, trust: float, experience: dict[str, float]) -> float:

@@ -95,6 +95,8 @@ class FeedingSim:
         self._neck_act = np.array([m.actuator(n).id for n in NECK_ACTUATORS])
         self._neck_qadr = np.array([m.joint(m.actuator(n).trnid[0]).qposadr[0] for n in NECK_ACTUATORS])
         self._jaw_act = m.actuator("jaw_m").id
+        self._lip_act = m.actuator("upper_lip_m").id
+        m.actuator_forcerange[self._lip_act] = [-person.lip_press_N, person.lip_press_N]
         neck_z = m.actuator("neck_z_m").id
         m.actuator_forcerange[neck_z] = [-person.pull_max_N, person.pull_max_N]  # this person's pull strength
         self._torque_limit = m.actuator_ctrlrange[self._arm_act, 1].copy()
@@ -120,7 +122,6 @@ class FeedingSim:
         self._servo_speed_limit = 10.79  # rad/s, XC330-M288-T no-load speed at 12 V
         self._dofs = np.concatenate([self._arm_dadr, self._wrist_dadr])
         self._last_tip = np.zeros(3)
-        self._food_half_extents = np.asarray(food.half_extents_m)
         self._jaw_qadr = m.joint("jaw").qposadr[0]
         self.quat_world_fork = np.array([1.0, 0.0, 0.0, 0.0])  # fork-tip orientation (w, x, y, z), updated each tick
         self.weld_events: list[WeldEvent] = []
@@ -190,7 +191,7 @@ class FeedingSim:
         tip = R_now.T @ (tip_world - p_wm)
         food = R_now.T @ (d.xpos[self._food_body] - p_wm)
         R_mouth_food = R_now.T @ d.xmat[self._food_body].reshape(3, 3)
-        food_top = float(food[1] + np.abs(R_mouth_food[1]) @ self._food_half_extents)
+        food_top = float(food[1]) + self.food.extent_m(R_mouth_food[1])
         dp = tip_world - self._last_tip
         tip_speed = math.sqrt(float(dp @ dp)) / self.model.opt.timestep
         self._last_tip[:] = tip_world
@@ -206,6 +207,7 @@ class FeedingSim:
         action = self.person.act(percept)
         d.ctrl[self._neck_act] = action.neck_offset_m
         d.ctrl[self._jaw_act] = action.jaw_target_rad
+        d.ctrl[self._lip_act] = action.upper_lip_m
         if action.clamp and not d.eq_active[self._eq_jaw_food] and not self.food_broken:
             self._weld_at_current_pose(self._eq_jaw_food, self._jaw_body, self._food_body)
         elif not action.clamp and d.eq_active[self._eq_jaw_food]:
@@ -241,7 +243,8 @@ class FeedingSim:
 
     # ---------------------------------------------------------------- food
     def weld_force_world_N(self, eq_id: int) -> np.ndarray:
-        """The weld's constraint force on body2 (its three translational rows, world frame).
+        """The load body2 puts on body1 through the weld (its three translational rows, world frame;
+        for the fork's weld: the food's weight pulls the fork down, -z).
 
         MuJoCo puts equality rows first, six per active weld in id order (this scene has only the
         two welds), so the rows are found without scanning efc_type/efc_id every tick."""

@@ -54,6 +54,20 @@ def test_bite_starts_after_the_latency_once_the_food_is_inside_and_still():
     assert t_close == pytest.approx(0.3, abs=0.005)
 
 
+def test_the_upper_lip_stays_up_while_the_food_comes_in_and_closes_with_the_bite():
+    person = calm_person(bite_latency_s=0.3)
+    lips = []
+    t = 0.0
+    while person.state != MouthState.CLOSING:
+        lips.append(person.act(percept(t, -0.015, jaw=person.params.mouth_open_rad)).upper_lip_m)
+        t += DT
+    assert max(lips[:-1]) == min(lips[:-1]) == 0.0  # no push on the fork before the bite ...
+    assert lips[-1] == Person.LIP_CLOSED_M  # ... and closing from the tick the bite starts
+    assert run(person, t, t + 0.05, food_z=-0.015).upper_lip_m == Person.LIP_CLOSED_M
+    assert run(person, t + 0.05, t + 0.1, food_z=-0.015, lower=True, upper=True).upper_lip_m == Person.LIP_CLOSED_M
+    assert person.state == MouthState.CLAMPED
+
+
 def test_the_jaw_closes_at_a_human_speed_not_in_one_step():
     person = calm_person(bite_latency_s=0.3)
     t = start_closing(person)
@@ -158,8 +172,24 @@ def test_a_jaw_that_meets_the_food_late_still_rests_on_it_first():
     open_rad = person.params.mouth_open_rad
     run(person, t, t + 0.5, food_z=-0.015, jaw=open_rad)  # a thin food: the jaw closes for 0.5 s before touching
     touching = open_rad - 0.3
-    action = run(person, t + 0.5, t + 0.5 + Person.NECK_SETTLE_S - 0.01, food_z=-0.015, jaw=touching, lower=True)
+    # the jaw rests while the head finishes its drop (BITE_CLOSE_S after the touch) and settles
+    rest_s = Person.BITE_CLOSE_S + Person.NECK_SETTLE_S
+    action = run(person, t + 0.5, t + 0.5 + rest_s - 0.01, food_z=-0.015, jaw=touching, lower=True)
     assert action.jaw_target_rad == pytest.approx(touching - Person.JAW_CONTACT_RAD, abs=1e-9)
-    action = run(person, t + 0.5 + Person.NECK_SETTLE_S, t + 0.5 + Person.NECK_SETTLE_S + 0.1, food_z=-0.015,
-                 jaw=touching, lower=True)
+    action = run(person, t + 0.5 + rest_s, t + 0.5 + rest_s + 0.1, food_z=-0.015, jaw=touching, lower=True)
     assert action.jaw_target_rad < touching - 0.05  # then closes firmly
+
+
+def test_the_head_comes_down_with_the_jaw_not_ahead_of_it():
+    person = calm_person(bite_latency_s=0.3)
+    t, head_y = start_closing_pose(person)
+    open_rad = person.params.mouth_open_rad
+    # the percept's food: centre 12 mm, top 4 mm below the lips -> 16 mm tall, met at this jaw angle
+    meets = (0.016 - Person.INCISAL_GAP_M) / Person.INCISOR_LEVER_M
+    gap = Person.UPPER_INCISORS_Y_M + 0.004
+    for k, done in enumerate((0.0, 0.5, 1.0)):  # each held 0.3 s, longer than BITE_CLOSE_S: the jaw sets the pace
+        jaw = open_rad - done * (open_rad - meets)
+        t0 = t + 0.3 * k
+        action = run(person, t0, t0 + 0.3, food_z=-0.015, jaw=jaw)
+        drop = head_y - (action.neck_offset_m[1] - person.sway_m(t0 + 0.3 - DT)[1])
+        assert drop == pytest.approx(done * gap, abs=2e-4)

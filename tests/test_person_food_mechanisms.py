@@ -12,7 +12,7 @@ from controller.kinematics import load_fork_chain
 from controller.types import Phase
 from sim.food import load_foods
 from sim.person import PersonAction, PersonParams, update_trust
-from sim.world import FeedingSim
+from sim.world import FeedingSim, _surface_points
 from study.robot_interface import SimRobot
 from study.trial import TrialSpec, run_trial
 
@@ -37,6 +37,22 @@ class ScriptedPerson:
         return PersonAction(neck_offset_m=self.offset + back, jaw_target_rad=0.42, clamp=percept.t_s > 0.3)
 
 
+def mouth_around_food(sim: FeedingSim, depth_m: float, top_below_lips_m: float) -> np.ndarray:
+    """Move the head (open) so the food's centre is depth_m behind the lips and its top
+    top_below_lips_m below the lips' line; returns the neck offset (rest mouth frame)."""
+    m, d = sim.model, sim.data
+    mouth = sim.T_world_mouth()
+    R_mouth_food = mouth[:3, :3].T @ d.xmat[m.body("food").id].reshape(3, 3)
+    top = sim.food.extent_m(R_mouth_food[1])  # height of its top above its centre
+    want = sim.p_world_food() + mouth[:3, 2] * depth_m + mouth[:3, 1] * (top + top_below_lips_m)
+    offset = mouth[:3, :3].T @ (want - mouth[:3, 3])
+    for j, name in enumerate(("neck_x", "neck_y", "neck_z")):
+        d.qpos[m.joint(name).qposadr[0]] = offset[j]
+    d.qpos[m.joint("jaw").qposadr[0]] = 0.5
+    mujoco.mj_forward(m, d)
+    return offset
+
+
 def bitten_and_pulled(kP_z: float, kI_z: float, food_name: str = "strawberry", pull_back_m: float = 0.02):
     """Hold the fork still with the given exit-axis gains while a bite pulls the food back.
 
@@ -47,19 +63,10 @@ def bitten_and_pulled(kP_z: float, kI_z: float, food_name: str = "strawberry", p
     robot = SimRobot(sim, perception="ground_truth")
     ctl = FeedingController(method, PARAMS, CHAIN)
     state = robot.reset(CHAIN.q_nominal_rad, ctl.wrist_scan, 0.0)
-    # Bring the mouth (open) around the food: head translated so the food sits 12 mm behind the lips.
-    m, d = sim.model, sim.data
     mouth = sim.T_world_mouth()
-    food = sim.p_world_food()
-    top = max(FOODS[food_name].half_extents_m)
-    want = food + mouth[:3, 2] * 0.012 + mouth[:3, 1] * (top + 0.003)  # top of the food just below the incisors
-    offset = mouth[:3, :3].T @ (want - mouth[:3, 3])
-    for j, name in enumerate(("neck_x", "neck_y", "neck_z")):
-        d.qpos[m.joint(name).qposadr[0]] = offset[j]
-    d.qpos[m.joint("jaw").qposadr[0]] = 0.5
-    mujoco.mj_forward(m, d)
+    # The food 12 mm behind the lips, its top just below the incisors.
     scripted = ScriptedPerson(person, pull_back_m, after_s=0.6)
-    scripted.offset = offset
+    scripted.offset = mouth_around_food(sim, 0.012, 0.003)
     sim.person = scripted
     ctl.start(state)
     for _ in range(400):
@@ -101,6 +108,49 @@ def test_rigid_food_needs_a_harder_pull_than_robust_food():
     assert pulls["carrot"] > 1.3 * pulls["strawberry"]
 
 
+class LipsOnly:
+    """Holds the open mouth around the food and closes (or not) the upper lip on it."""
+
+    def __init__(self, offset: np.ndarray, lip_m: float):
+        self.offset, self.lip_m = offset, lip_m
+        self.state, self.intent, self.bite_clamped_t_s, self.trust = None, "", None, 0.75
+
+    def act(self, percept):
+        return PersonAction(neck_offset_m=self.offset, jaw_target_rad=0.5, clamp=False, upper_lip_m=self.lip_m)
+
+
+@pytest.mark.parametrize("lip_press_N", [0.1, 0.3])
+def test_the_upper_lip_presses_the_food_and_fork_down_with_the_persons_lip_force(lip_press_N):
+    person = dataclasses.replace(PersonParams.draw(np.random.default_rng(0)), lip_press_N=lip_press_N)
+    wrist = np.array([1.83, -np.pi / 2])
+
+    def settle(lip_m: float) -> tuple[float, float]:
+        """(normal force of the lip on the food, vertical force of the food on the fork, mouth frame)."""
+        sim = FeedingSim(FOODS["strawberry"], person, np.random.default_rng(0))
+        sim.reset(CHAIN.q_nominal_rad, wrist, 0.0)
+        sim.person = LipsOnly(mouth_around_food(sim, 0.006, -0.001), lip_m)  # top just under the lip
+        m, d = sim.model, sim.data
+        arm_q = d.qpos[sim._arm_qadr].copy()
+        lip, food, f6 = m.geom("upper_lip").id, m.geom("food_geom").id, np.zeros(6)
+        for _ in range(400):  # the arm held where it is (a stiff fork), the lip closing on the food
+            d.qpos[sim._arm_qadr], d.qvel[sim._arm_dadr] = arm_q, 0.0
+            sim.step(np.zeros(7), wrist)
+        f_lip = 0.0
+        for i in range(d.ncon):
+            if {d.contact[i].geom1, d.contact[i].geom2} == {lip, food}:
+                mujoco.mj_contactForce(m, d, i, f6)
+                f_lip += f6[0]
+        f_on_fork_world = sim.weld_force_world_N(sim._eq_fork_food)  # the food's load on the fork
+        return f_lip, float(sim.T_world_mouth()[:3, 1] @ f_on_fork_world)
+
+    lip_open, fork_y_open = settle(0.0)
+    lip_closed, fork_y_closed = settle(-0.005)
+    assert lip_open == 0.0
+    assert lip_closed == pytest.approx(lip_press_N, rel=0.15)  # the servo's force limit, nothing more
+    # The food pushes the fork down (-y in the mouth frame) by about the lip's force.
+    assert fork_y_closed - fork_y_open == pytest.approx(-lip_press_N, rel=0.25)
+
+
 @pytest.mark.parametrize("force_N,breaks", [(0.5, False), (2.5, True)])
 def test_fragile_food_breaks_past_its_threshold(force_N, breaks):
     tofu = FOODS["tofu"]
@@ -125,6 +175,17 @@ def test_fixed_pose_needs_more_head_movement_than_in_mouth_transfer():
     assert fixed.outcome.outcome == ours.outcome.outcome == "success"
     assert fixed.experience["head_displacement_max_m"] > 0.02
     assert fixed.experience["head_displacement_max_m"] > 4 * ours.experience["head_displacement_max_m"]
+
+
+@pytest.mark.parametrize("food_name", ["strawberry", "carrot", "tofu"])  # ellipsoid, cylinder, box
+def test_a_foods_extent_is_the_farthest_point_of_its_surface(food_name):
+    food = FOODS[food_name]
+    points = _surface_points(food, n=200_000)
+    for u in np.random.default_rng(1).normal(size=(5, 3)):
+        u /= np.linalg.norm(u)
+        assert food.extent_m(u) == pytest.approx(float(np.max(points @ u)), abs=2e-4)
+    tilted = np.array([0.0, np.cos(0.3), np.sin(0.3)])  # a tilted food is not as tall as its bounding box
+    assert food.extent_m(tilted) <= float(np.asarray(food.half_extents_m) @ np.abs(tilted)) + 1e-12
 
 
 def test_same_participant_seed_same_person():
