@@ -180,7 +180,6 @@ class Person:
         self._inside_since: float | None = None
         self._clamped_at: float | None = None
         self._pulled_out_since: float | None = None  # the stuck bite's pull reached MAX_PULL_BACK_M
-        self._closing_since = 0.0
         self._clamp_jaw_rad = 0.0
         self._jaw_rests_since: float | None = None  # when the lower teeth met the food during this bite
         self._jaw_cmd_rad = 0.0  # the closing jaw's set point, moving at JAW_CLOSE_SPEED_RAD_S
@@ -295,7 +294,6 @@ class Person:
                 self._inside_since = t if self._inside_since is None else self._inside_since
                 if t - self._inside_since >= p.bite_latency_s:
                     self.state = MouthState.CLOSING
-                    self._closing_since = t
                     self._jaw_rests_since = None
                     self._jaw_cmd_rad = percept.jaw_rad
                     # The head stops where it is and brings the upper incisors down onto the food
