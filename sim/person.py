@@ -337,6 +337,8 @@ class Person:
             # Back to rest and a little more; if the food does not come, pull harder (further).
             extra = self.PULL_HARDER_M_S * max(0.0, t - self._clamped_at - 0.3)
             self._lean_target_m = np.array([0.0, 0.0, -min(p.pull_back_m + extra, self.MAX_PULL_BACK_M)])
+        elif self.state == MouthState.CHEWING and tip[2] < 0.0:
+            self._lean_target_m = self._lean_m.copy()  # the food is taken: keep still until the fork is out
         elif self.state in (MouthState.CHEWING, MouthState.RELEASED):
             self._lean_target_m = np.zeros(3)
         dt, self._last_t = t - self._last_t, t
@@ -368,6 +370,8 @@ class Person:
                 jaw = self._jaw_cmd_rad
         elif self.state == MouthState.CHEWING:
             jaw, clamp = self._clamp_jaw_rad, True  # the food stays in the closed mouth
+            if tip[2] < 0.0:  # ... and the head stays down on it while the fork is still inside
+                neck = neck + np.array([0.0, -self._head_drop_m * self._drop_progress(t, percept.jaw_rad), 0.0])
         elif self.state == MouthState.RELEASED:
             jaw = p.mouth_open_rad
         lip = self.LIP_CLOSED_M if self.state in (MouthState.CLOSING, MouthState.CLAMPED, MouthState.CHEWING) else 0.0

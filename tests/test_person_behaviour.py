@@ -68,6 +68,28 @@ def test_the_upper_lip_stays_up_while_the_food_comes_in_and_closes_with_the_bite
     assert person.state == MouthState.CLAMPED
 
 
+def test_with_the_food_taken_the_head_keeps_still_until_the_fork_is_out():
+    person = calm_person(bite_latency_s=0.3)
+    t = start_closing(person)
+    run(person, t, t + 0.3, food_z=-0.015, jaw=0.3, lower=True, upper=True)
+    assert person.state == MouthState.CLAMPED
+    t += 0.3
+
+    def taken(t_s: float, tip_z: float):
+        pc = dataclasses.replace(percept(t_s, -0.015, jaw=0.3, lower=True, upper=True), food_on_fork=False,
+                                 p_mouth_fork_tip_m=np.array([0.0, -0.012, tip_z]))
+        return person.act(pc).neck_offset_m - person.sway_m(t_s)
+
+    held = taken(t, -0.01)
+    assert person.state == MouthState.CHEWING
+    for k in range(1, 300):  # 0.3 s with the tines still 10 mm inside: the head does not move
+        assert taken(t + k * DT, -0.01) == pytest.approx(held, abs=1e-9)
+    t += 0.3
+    for k in range(2000):  # the fork is out: back to rest
+        rest = taken(t + k * DT, 0.02)
+    assert rest == pytest.approx(np.zeros(3), abs=1e-9)
+
+
 def test_the_jaw_closes_at_a_human_speed_not_in_one_step():
     person = calm_person(bite_latency_s=0.3)
     t = start_closing(person)
