@@ -171,7 +171,12 @@
         <inertial pos="0 -0.04 0.04" mass="0.35" diaginertia="0.0004 0.0004 0.0003"/>
         <!-- Light joint damping: the jaw's closing speed is set by the muscles (jaw_m below), not the joint. -->
         <joint name="jaw" type="hinge" axis="1 0 0" range="-0.02 0.6" damping="0.02" armature="0.001"/>
-        <geom name="lower_lip" type="capsule" fromto="-0.024 -0.018 0.076 0.024 -0.018 0.076" size="0.006" rgba="0.78 0.42 0.42 1"/>
+        <!-- The lower lip gives way (down, over the lower incisors) to what presses on it harder than
+             the participant's lip force (lower_lip_m below): the teeth behind it can reach the food. -->
+        <body name="lower_lip" gravcomp="1">
+          <joint name="lower_lip" type="slide" axis="0 1 0" range="-0.005 0" damping="0.1"/>
+          <geom name="lower_lip" type="capsule" fromto="-0.024 -0.018 0.076 0.024 -0.018 0.076" size="0.006" mass="0.005" rgba="0.78 0.42 0.42 1"/>
+        </body>
         <geom name="lower_teeth" class="teeth" type="box" pos="0 -0.0165 0.067" size="0.02 0.005 0.003"/>
         <geom name="tongue" type="box" pos="0 -0.03 0.035" size="0.02 0.005 0.03" rgba="0.8 0.45 0.45 1"/>
         <geom name="chin" type="box" pos="0 -0.056 0.06" size="0.05 0.03 0.02"/>
@@ -224,6 +229,9 @@
          1 N) that its push is its force limit, which sim/world.py sets per participant
          (participants.toml mouth.lip_press_N). -->
     <position name="upper_lip_m" joint="upper_lip" kp="1000" kv="2" forcerange="-0.2 0.2"/>
+    <!-- The lower lip held at rest with the same force limit: a utensil between the lips is pressed
+         equally from both sides. -->
+    <position name="lower_lip_m" joint="lower_lip" kp="1000" kv="2" forcerange="-0.2 0.2"/>
   </actuator>
 
   <sensor>

@@ -45,7 +45,7 @@ JAW_BODY = "jaw"
 MOUTH_SITE = "mouth_center"  # on the head; the photo's mouth goes here
 # The mask drapes over these bodies' geoms as seen from the front (the torso's neck shows under the
 # chin; that part rides on the jaw or head, like a photo would).
-PERSON_BODIES = (HEAD_BODY, "upper_lip", JAW_BODY, "torso")
+PERSON_BODIES = (HEAD_BODY, "upper_lip", JAW_BODY, "lower_lip", "torso")
 MASK_GROUP = 2  # the person's geom group
 CLEARANCE_M = 0.0008  # the mask floats this far in front of the head's surface
 DRAPE_RADIUS_CELLS = 2  # smoothing half width (cells): the mask bridges gaps and steps about this wide

@@ -96,7 +96,8 @@ class FeedingSim:
         self._neck_qadr = np.array([m.joint(m.actuator(n).trnid[0]).qposadr[0] for n in NECK_ACTUATORS])
         self._jaw_act = m.actuator("jaw_m").id
         self._lip_act = m.actuator("upper_lip_m").id
-        m.actuator_forcerange[self._lip_act] = [-person.lip_press_N, person.lip_press_N]
+        for lip in ("upper_lip_m", "lower_lip_m"):  # the lower lip's set point stays at its rest (0)
+            m.actuator_forcerange[m.actuator(lip).id] = [-person.lip_press_N, person.lip_press_N]
         neck_z = m.actuator("neck_z_m").id
         m.actuator_forcerange[neck_z] = [-person.pull_max_N, person.pull_max_N]  # this person's pull strength
         self._torque_limit = m.actuator_ctrlrange[self._arm_act, 1].copy()

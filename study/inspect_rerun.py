@@ -52,7 +52,7 @@ TOPIC_SCAN_DEPTH = "/camera/scan/depth"  # not written by bitelab today; shown a
 
 SCENE_EYE_M = (0.3, -1.35, 0.95)  # the 3D view opens looking from the robot's right at the feeding workspace
 SCENE_LOOK_AT_M = (0.5, 0.0, 0.3)
-PERSON_BODIES = ("head", "upper_lip", "jaw")
+PERSON_BODIES = ("head", "upper_lip", "jaw", "lower_lip")
 PERSON_ALPHA = 0.45  # the head is drawn see-through so the fork is visible in the mouth
 COLOR_ACTUAL = (40, 120, 255)
 COLOR_PLANNED = (255, 150, 30)

@@ -29,7 +29,7 @@ from study.robot_interface import SimRobot, perception_record
 PHASES = tuple(p.value for p in Phase)
 MAX_TRIAL_S = 60.0
 TF_EVERY_TICKS = 33  # ~30 Hz transforms for viewers
-TF_BODIES = ("link1", "link2", "link3", "link4", "link5", "link6", "link7", "hand", "mount", "fork", "head", "upper_lip", "jaw", "food")
+TF_BODIES = ("link1", "link2", "link3", "link4", "link5", "link6", "link7", "hand", "mount", "fork", "head", "upper_lip", "jaw", "lower_lip", "food")
 FOOD_OFFSET_STD_M = 0.003  # lateral spread of where the fork skewered the food (acquisition is imperfect)
 
 

@@ -151,6 +151,25 @@ def test_the_upper_lip_presses_the_food_and_fork_down_with_the_persons_lip_force
     assert fork_y_closed - fork_y_open == pytest.approx(-lip_press_N, rel=0.25)
 
 
+@pytest.mark.parametrize("push_x_lip_force,gives_way", [(0.5, False), (2.0, True)])
+def test_the_lower_lip_gives_way_only_to_more_than_the_persons_lip_force(push_x_lip_force, gives_way):
+    person = dataclasses.replace(PersonParams.draw(np.random.default_rng(0)), lip_press_N=0.2)
+    sim = FeedingSim(FOODS["strawberry"], person, np.random.default_rng(0))
+    wrist = np.array([1.83, -np.pi / 2])
+    sim.reset(CHAIN.q_nominal_rad, wrist, 0.0)
+    m, d = sim.model, sim.data
+    lip, q_adr = m.body("lower_lip").id, m.joint("lower_lip").qposadr[0]
+    for _ in range(300):  # pressed down along its joint, as a fork or food pressing on it would
+        axis_world = d.xmat[lip].reshape(3, 3) @ np.array([0.0, 1.0, 0.0])
+        d.xfrc_applied[lip, :3] = -push_x_lip_force * person.lip_press_N * axis_world
+        sim.step(np.zeros(7), wrist)
+    q = float(d.qpos[q_adr])
+    if gives_way:
+        assert q < -0.004  # pushed to the end of its 5 mm travel
+    else:
+        assert abs(q) < 5e-4  # held at rest (kp 1000 N/m: 0.1 N is 0.1 mm)
+
+
 @pytest.mark.parametrize("force_N,breaks", [(0.5, False), (2.5, True)])
 def test_fragile_food_breaks_past_its_threshold(force_N, breaks):
     tofu = FOODS["tofu"]
