@@ -158,7 +158,10 @@
       <geom name="nose" type="box" pos="0 0.045 -0.005" size="0.012 0.02 0.012"/>
       <geom name="cheek_l" type="box" pos="0.047 -0.012 -0.035" size="0.012 0.028 0.028"/>
       <geom name="cheek_r" type="box" pos="-0.047 -0.012 -0.035" size="0.012 0.028 0.028"/>
-      <!-- The upper lip slides down over the incisors to close on the fork (upper_lip_m below). -->
+      <!-- The upper lip slides down over the incisors to close on the fork (upper_lip_m below).
+           Travel 5 mm: it covers ~2 mm of the incisors at rest and can come down a few mm more
+           (assumed). Mass 5 g and damping 0.1 N s/m: assumed, small against the servo (kv 2), which
+           with a 0.2 N push closes the lip at ~0.1 m/s (assumed of the order of lip speeds in speech). -->
       <body name="upper_lip" gravcomp="1">
         <joint name="upper_lip" type="slide" axis="0 1 0" range="-0.005 0" damping="0.1"/>
         <geom name="upper_lip" type="capsule" fromto="-0.024 0.008 -0.004 0.024 0.008 -0.004" size="0.006" mass="0.005" rgba="0.78 0.42 0.42 1"/>
@@ -172,7 +175,8 @@
         <!-- Light joint damping: the jaw's closing speed is set by the muscles (jaw_m below), not the joint. -->
         <joint name="jaw" type="hinge" axis="1 0 0" range="-0.02 0.6" damping="0.02" armature="0.001"/>
         <!-- The lower lip gives way (down, over the lower incisors) to what presses on it harder than
-             the participant's lip force (lower_lip_m below): the teeth behind it can reach the food. -->
+             the participant's lip force (lower_lip_m below): the teeth behind it can reach the food.
+             Travel, mass and damping as the upper lip's. -->
         <body name="lower_lip" gravcomp="1">
           <joint name="lower_lip" type="slide" axis="0 1 0" range="-0.005 0" damping="0.1"/>
           <geom name="lower_lip" type="capsule" fromto="-0.024 -0.018 0.076 0.024 -0.018 0.076" size="0.006" mass="0.005" rgba="0.78 0.42 0.42 1"/>

@@ -236,13 +236,13 @@ class Person:
         xy = self._guide_from_m + xy
         self._lean_target_m = np.array([xy[0], xy[1], self._lean_target_m[2]])
 
-    def _drop_progress(self, t_s: float, jaw_rad: float) -> float:
-        """How much of the bite's head drop is done, 0..1: as far as the jaw has closed towards the
-        food's height, and all of it BITE_CLOSE_S after the lower teeth met the food."""
+    def _drop_m(self, t_s: float, jaw_rad: float) -> np.ndarray:
+        """The bite's head drop now (3,), rest mouth frame: as much of it as the jaw has closed towards
+        the food's height, and all of it BITE_CLOSE_S after the lower teeth met the food."""
         span = self._jaw_close_from_rad - self._jaw_meets_food_rad
         with_jaw = 1.0 if span <= 0.0 else (self._jaw_close_from_rad - jaw_rad) / span
         after_touch = 0.0 if self._jaw_rests_since is None else (t_s - self._jaw_rests_since) / self.BITE_CLOSE_S
-        return float(np.clip(max(with_jaw, after_touch), 0.0, 1.0))
+        return np.array([0.0, -self._head_drop_m * float(np.clip(max(with_jaw, after_touch), 0.0, 1.0)), 0.0])
 
     def act(self, percept: PersonPercept) -> PersonAction:
         p = self.params
@@ -357,7 +357,7 @@ class Person:
             # close until the teeth meet the food, then squeeze (the actuator's force limit caps it)
             jaw = self._clamp_jaw_rad
             clamp = self.state == MouthState.CLAMPED
-            neck = neck + np.array([0.0, -self._head_drop_m * self._drop_progress(t, percept.jaw_rad), 0.0])
+            neck = neck + self._drop_m(t, percept.jaw_rad)
             if self.state == MouthState.CLOSING:
                 # Close until the teeth meet the food, then rest on it lightly while the head comes
                 # down; if the upper teeth are not on the food NECK_SETTLE_S after the drop is
@@ -371,7 +371,7 @@ class Person:
         elif self.state == MouthState.CHEWING:
             jaw, clamp = self._clamp_jaw_rad, True  # the food stays in the closed mouth
             if tip[2] < 0.0:  # ... and the head stays down on it while the fork is still inside
-                neck = neck + np.array([0.0, -self._head_drop_m * self._drop_progress(t, percept.jaw_rad), 0.0])
+                neck = neck + self._drop_m(t, percept.jaw_rad)
         elif self.state == MouthState.RELEASED:
             jaw = p.mouth_open_rad
         lip = self.LIP_CLOSED_M if self.state in (MouthState.CLOSING, MouthState.CLAMPED, MouthState.CHEWING) else 0.0

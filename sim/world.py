@@ -95,7 +95,7 @@ class FeedingSim:
         self._neck_act = np.array([m.actuator(n).id for n in NECK_ACTUATORS])
         self._neck_qadr = np.array([m.joint(m.actuator(n).trnid[0]).qposadr[0] for n in NECK_ACTUATORS])
         self._jaw_act = m.actuator("jaw_m").id
-        self._lip_act = m.actuator("upper_lip_m").id
+        self._upper_lip_act = m.actuator("upper_lip_m").id
         for lip in ("upper_lip_m", "lower_lip_m"):  # the lower lip's set point stays at its rest (0)
             m.actuator_forcerange[m.actuator(lip).id] = [-person.lip_press_N, person.lip_press_N]
         neck_z = m.actuator("neck_z_m").id
@@ -208,7 +208,7 @@ class FeedingSim:
         action = self.person.act(percept)
         d.ctrl[self._neck_act] = action.neck_offset_m
         d.ctrl[self._jaw_act] = action.jaw_target_rad
-        d.ctrl[self._lip_act] = action.upper_lip_m
+        d.ctrl[self._upper_lip_act] = action.upper_lip_m
         if action.clamp and not d.eq_active[self._eq_jaw_food] and not self.food_broken:
             self._weld_at_current_pose(self._eq_jaw_food, self._jaw_body, self._food_body)
         elif not action.clamp and d.eq_active[self._eq_jaw_food]:
