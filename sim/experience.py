@@ -12,6 +12,8 @@ import math
 import mujoco
 import numpy as np
 
+from sim.kernels import contact_totals
+
 CONTACT_GROUPS = {
     "lip": ("upper_lip", "lower_lip"),
     "teeth": ("upper_teeth", "lower_teeth"),
@@ -44,28 +46,22 @@ class ContactMeter:
         self.current_N = 0.0  # this tick's total, what the person feels now
         self.peak_N = np.zeros(len(self.groups))
         self.impulse_Ns = np.zeros(len(self.groups))
-        self._f6 = np.zeros(6)
+        self._totals = np.zeros(len(self.groups))
+        if model.opt.cone != mujoco.mjtCone.mjCONE_ELLIPTIC:
+            raise ValueError("ContactMeter reads normal forces as elliptic cones store them; set <option cone=\"elliptic\">")
 
     def update(self, model: mujoco.MjModel, data: mujoco.MjData) -> None:
         n = data.ncon
         self.current_N = 0.0
         if n == 0:
             return
-        geoms = data.contact.geom[:n]
-        totals = np.zeros(len(self.groups))
-        for i in range(n):
-            g1, g2 = geoms[i]
-            if self._is_robot[g1] and self._group_of[g2] >= 0:
-                group = self._group_of[g2]
-            elif self._is_robot[g2] and self._group_of[g1] >= 0:
-                group = self._group_of[g1]
-            else:
-                continue
-            mujoco.mj_contactForce(model, data, i, self._f6)
-            totals[group] += abs(self._f6[0])
-        self.current_N = float(totals.sum())
-        np.maximum(self.peak_N, totals, out=self.peak_N)
-        self.impulse_Ns += totals * model.opt.timestep
+        contact = data.contact
+        contact_totals(contact.geom[:n], contact.efc_address[:n], data.efc_force, self._is_robot, self._group_of,
+                       self._totals)
+        self.current_N = float(self._totals.sum())
+        if self.current_N > 0.0:
+            np.maximum(self.peak_N, self._totals, out=self.peak_N)
+            self.impulse_Ns += self._totals * model.opt.timestep
 
 
 def rms(x: np.ndarray) -> float:

@@ -3,7 +3,9 @@
 Datasheet (ATI Mini45, SI-145-5 calibration): resolution 1/16 N (Fx, Fy), 1/16 N (Fz),
 1/752 N m (torques). We model white noise with a standard deviation of half a count and a
 per-trial bias drawn once (uncompensated offsets after power-up, of the order of tenths of N),
-which is why the controller tares the sensor before it moves.
+which is why the controller tares the sensor before it moves. The reading follows ATI's
+convention, the wrench the fork side applies to the sensor: the negative of MuJoCo's force and torque
+sensors (the parent's wrench on the child), converted in sim.kernels.read_sensors.
 """
 
 from __future__ import annotations
@@ -34,8 +36,3 @@ class FTSensorModel:
     def noise_std(self) -> np.ndarray:
         return np.array([self.force_noise_std_N] * 3 + [self.torque_noise_std_Nm] * 3)
 
-
-def reading_from_mujoco(force_sensor: np.ndarray, torque_sensor: np.ndarray) -> np.ndarray:
-    """Convert MuJoCo's force/torque sensors (the parent's wrench on the child, site frame) into
-    the ATI convention used by the controller: the wrench the fork side applies to the sensor."""
-    return -np.concatenate([force_sensor, torque_sensor])

@@ -85,6 +85,15 @@ class PersonParams:
         )
 
 
+def decision_rate_hz(priors_path: Path | None = None) -> float:
+    """How often a person's decisions are updated (data/participants.toml [behaviour], Hz)."""
+    path = priors_path or data_path("participants.toml")
+    rate = load_toml(path).get("behaviour", {}).get("decision_rate_Hz")
+    if not isinstance(rate, (int, float)) or not 1 <= rate <= 1000:
+        raise DataFileError(f"{path}: behaviour.decision_rate_Hz={rate!r} must be a number in [1, 1000] Hz")
+    return float(rate)
+
+
 class MouthState(str, Enum):
     CLOSED = "closed"
     OPEN = "open"

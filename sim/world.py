@@ -7,6 +7,8 @@ next `SimSensors`. Ground truth for logging and judging the outcome is read thro
 
 from __future__ import annotations
 
+import copy
+import functools
 import math
 from dataclasses import dataclass
 from typing import NamedTuple
@@ -18,8 +20,10 @@ from bitelab_data import data_path
 from sim.experience import ContactMeter
 from sim.face import add_face
 from sim.food import FoodSpec, apply_food_to_spec
-from sim.ft_sensor import FTSensorModel, reading_from_mujoco
-from sim.person import Person, PersonParams, PersonPercept
+from sim import kernels
+from sim.ft_sensor import FTSensorModel
+from sim.kernels import INDEX_LAYOUT, INDEX_SIZE, SIM_LAYOUT, SIM_SIZE
+from sim.person import Person, PersonParams, PersonPercept, decision_rate_hz
 
 ARM_JOINTS = tuple(f"joint{i}" for i in range(1, 8))
 WRIST_JOINTS = ("scoop", "twirl")
@@ -32,21 +36,32 @@ LATERAL_RETENTION_FACTOR = 3.0
 # moisture vary between pieces of the same food; assumed ~25 %.
 RETENTION_SPREAD = 0.25
 LOWER_TEETH = ("lower_teeth",)
+SERVO_SPEED_LIMIT_RAD_S = 10.79  # XC330-M288-T no-load speed at 12 V
+NOISE_BLOCK_TICKS = 4096
 
 
 def build_model(food: FoodSpec) -> mujoco.MjModel:
-    """Compile data/scene.xml with the food shaped as `food`."""
+    """Compile data/scene.xml with the food shaped as `food`: a fresh copy of the model compiled
+    once per food and process (a trial changes its model: welds, force limits)."""
+    return copy.deepcopy(_compiled_model(food))
+
+
+@functools.lru_cache(maxsize=None)
+def _compiled_model(food: FoodSpec) -> mujoco.MjModel:
+    return _food_spec(food).compile()
+
+
+def _food_spec(food: FoodSpec) -> mujoco.MjSpec:
     spec = mujoco.MjSpec.from_file(str(data_path("scene.xml")))
     apply_food_to_spec(spec, food)
     add_face(spec)
-    return spec.compile()
+    return spec
 
 
+@functools.lru_cache(maxsize=None)
 def scene_xml(food: FoodSpec) -> str:
     """The trial's MJCF as text (for the log's attachment; its face texture is attached beside it)."""
-    spec = mujoco.MjSpec.from_file(str(data_path("scene.xml")))
-    apply_food_to_spec(spec, food)
-    add_face(spec)
+    spec = _food_spec(food)
     spec.compile()
     return spec.to_xml()
 
@@ -74,11 +89,15 @@ class WeldEvent:
 
 
 class FeedingSim:
-    """One trial's physics, sensors and person."""
+    """One trial's physics, sensors and person.
+
+    The robot side of a tick runs in sim.kernels on `arrays` (SIM_LAYOUT) and `index`
+    (INDEX_LAYOUT); the person decides at `person_rate_hz` (every `person_every_ticks` ticks), its
+    servos and the physics run every tick."""
 
     def __init__(self, food: FoodSpec, person: PersonParams, rng: np.random.Generator,
                  ft_model: FTSensorModel = FTSensorModel(), trust: float | None = None,
-                 person_rng: np.random.Generator | None = None):
+                 person_rng: np.random.Generator | None = None, person_rate_hz: float | None = None):
         self.food = food
         self.rng = rng
         self.model = build_model(food)
@@ -86,6 +105,7 @@ class FeedingSim:
         self.person = Person(person, trust, person_rng)
         self.ft_model = ft_model
         m = self.model
+        self.person_every_ticks = max(1, int(round(1.0 / ((person_rate_hz or decision_rate_hz()) * m.opt.timestep))))
         self._arm_qadr = np.array([m.joint(j).qposadr[0] for j in ARM_JOINTS])
         self._arm_dadr = np.array([m.joint(j).dofadr[0] for j in ARM_JOINTS])
         self._wrist_qadr = np.array([m.joint(j).qposadr[0] for j in WRIST_JOINTS])
@@ -100,7 +120,6 @@ class FeedingSim:
             m.actuator_forcerange[m.actuator(lip).id] = [-person.lip_press_N, person.lip_press_N]
         neck_z = m.actuator("neck_z_m").id
         m.actuator_forcerange[neck_z] = [-person.pull_max_N, person.pull_max_N]  # this person's pull strength
-        self._torque_limit = m.actuator_ctrlrange[self._arm_act, 1].copy()
         self._tip_site = m.site("fork_tip").id
         self._ft_site = m.site("ft_site").id
         self._mouth_site = m.site("mouth_center").id
@@ -114,23 +133,41 @@ class FeedingSim:
         self._eq_fork_food = m.equality("fork_food").id
         self._eq_jaw_food = m.equality("jaw_food").id
         self._food_qadr = m.joint("food_free").qposadr[0]
-        self._force_sensor = m.sensor("ft_force").adr[0]
-        self._torque_sensor = m.sensor("ft_torque").adr[0]
-        self._jac = np.zeros((6, m.nv))  # rows: [jacp; jacr]
-        self._ft_bias = np.zeros(6)
-        self._ft_noise_std = ft_model.noise_std()
-        self._servo_setpoint = np.zeros(2)
-        self._servo_speed_limit = 10.79  # rad/s, XC330-M288-T no-load speed at 12 V
-        self._dofs = np.concatenate([self._arm_dadr, self._wrist_dadr])
-        self._last_tip = np.zeros(3)
         self._jaw_qadr = m.joint("jaw").qposadr[0]
-        self.quat_world_fork = np.array([1.0, 0.0, 0.0, 0.0])  # fork-tip orientation (w, x, y, z), updated each tick
+        self.index = np.zeros(INDEX_SIZE, dtype=np.int64)
+        self.arrays = np.zeros(SIM_SIZE)
+        self._fill(self.index, INDEX_LAYOUT, arm_qadr=self._arm_qadr, arm_dadr=self._arm_dadr,
+                   wrist_qadr=self._wrist_qadr, wrist_dadr=self._wrist_dadr,
+                   jacobian_joints=[m.joint(j).id for j in ARM_JOINTS + WRIST_JOINTS],
+                   jacobian_dofs=np.concatenate([self._arm_dadr, self._wrist_dadr]),
+                   arm_act=self._arm_act, wrist_act=self._wrist_act, tip_site=self._tip_site, ft_site=self._ft_site,
+                   fork_body=self._fork_body, eq_fork_food=self._eq_fork_food, eq_jaw_food=self._eq_jaw_food,
+                   force_adr=m.sensor("ft_force").adr[0], torque_adr=m.sensor("ft_torque").adr[0])
+        self._fill(self.arrays, SIM_LAYOUT, ft_noise_std=ft_model.noise_std(),
+                   torque_limit_Nm=m.actuator_ctrlrange[self._arm_act, 1],
+                   servo_max_step_rad=SERVO_SPEED_LIMIT_RAD_S * m.opt.timestep,
+                   lateral_factor=LATERAL_RETENTION_FACTOR, fragile=float(food.fragile),
+                   break_force_N=food.break_force_N, grip_N=person.grip_N)
+        self._noise = np.zeros((0, 6))  # standard-normal F/T noise, drawn from rng in blocks
+        self._noise_next = 0
+        self._tick = 0
+        self._last_tip = np.zeros(3)
+        self._last_person_t_s = 0.0
         self.weld_events: list[WeldEvent] = []
-        self.food_broken = False
         self.contacts = ContactMeter(m)
-        self.pull_off_force_N = 0.0  # largest pull along the tines while the teeth held the food
-        self.retention_N = food.retention_N  # this piece's retention, drawn at reset
         self.p_world_mouth_rest = np.zeros(3)
+
+    @staticmethod
+    def _fill(array: np.ndarray, layout: dict[str, tuple[int, int]], **values) -> None:
+        for name, value in values.items():
+            start, stop = layout[name]
+            array[start:stop] = np.ravel(value)
+
+    def view(self, name: str) -> np.ndarray:
+        """A named slice of `arrays` (SIM_LAYOUT), shaped: T_world_fork (4, 4), J_world_fork_arm (6, 7) ..."""
+        start, stop = SIM_LAYOUT[name]
+        shape = {"T_world_fork": (4, 4), "J_world_fork_arm": (6, 7), "R_world_ft": (3, 3)}.get(name, (stop - start,))
+        return self.arrays[start:stop].reshape(shape)
 
     # ---------------------------------------------------------------- lifecycle
     def reset(self, q_arm_rad: np.ndarray, q_wrist_rad: np.ndarray, food_lateral_offset_m: float = 0.0) -> SimSensors:
@@ -138,8 +175,8 @@ class FeedingSim:
         mujoco.mj_resetData(m, d)
         d.qpos[self._arm_qadr] = q_arm_rad
         d.qpos[self._wrist_qadr] = q_wrist_rad
-        self._servo_setpoint = np.array(q_wrist_rad, dtype=float)
-        d.ctrl[self._wrist_act] = self._servo_setpoint
+        self.view("servo_setpoint_rad")[:] = q_wrist_rad
+        d.ctrl[self._wrist_act] = q_wrist_rad
         mujoco.mj_kinematics(m, d)
         # Skewer the food onto the tines and weld it there at that relative pose.
         T_fork_food = np.eye(4)
@@ -156,32 +193,57 @@ class FeedingSim:
         m.eq_data[self._eq_fork_food, 6:10] = [1.0, 0.0, 0.0, 0.0]
         d.eq_active[self._eq_fork_food] = 1
         d.eq_active[self._eq_jaw_food] = 0
-        self._ft_bias = self.ft_model.draw_bias(self.rng)
-        self.retention_N = self.food.retention_N * float(np.exp(self.rng.normal(0.0, RETENTION_SPREAD)))
+        self.view("ft_bias")[:] = self.ft_model.draw_bias(self.rng)
+        self.view("retention_N")[0] = self.food.retention_N * float(np.exp(self.rng.normal(0.0, RETENTION_SPREAD)))
         mujoco.mj_forward(m, d)
         self.p_world_mouth_rest = d.site_xpos[self._mouth_site].copy()
         self.weld_events = []
-        self.food_broken = False
+        self.view("food_broken")[0] = 0.0
+        self.view("pull_off_force_N")[0] = 0.0
         self.contacts = ContactMeter(m)
-        self.pull_off_force_N = 0.0
+        self._tick = 0
         self._last_tip = d.site_xpos[self._tip_site].copy()
+        self._last_person_t_s = float(d.time)
         return self.sensors()
 
     def step(self, tau_Nm: np.ndarray, q_wrist_target_rad: np.ndarray) -> SimSensors:
         """Apply arm torques (on top of gravity compensation) and servo targets; advance one tick."""
-        m, d = self.model, self.data
-        d.ctrl[self._arm_act] = np.minimum(np.maximum(tau_Nm, -self._torque_limit), self._torque_limit)
-        # The servo's own profile: the set point moves towards the target at most at no-load speed.
-        max_step = self._servo_speed_limit * m.opt.timestep
-        step = np.minimum(np.maximum(q_wrist_target_rad - self._servo_setpoint, -max_step), max_step)
-        self._servo_setpoint = self._servo_setpoint + step
-        d.ctrl[self._wrist_act] = self._servo_setpoint
-        self._act_person()
-        mujoco.mj_step(m, d)
-        mujoco.mju_mat2Quat(self.quat_world_fork, d.site_xmat[self._tip_site])
-        self._check_welds()
-        self.contacts.update(m, d)
+        kernels.actuate(np.asarray(tau_Nm, dtype=float), np.asarray(q_wrist_target_rad, dtype=float), self.index,
+                        self.data.ctrl, self.arrays)
+        self.before_physics()
+        mujoco.mj_step(self.model, self.data)
+        self.after_physics()
         return self.sensors()
+
+    def before_physics(self) -> None:
+        """The person's turn, at the person's rate (every `person_every_ticks` ticks)."""
+        if self._tick % self.person_every_ticks == 0:
+            self._act_person()
+        self._tick += 1
+
+    def after_physics(self) -> None:
+        """What follows a step outside the robot's kernel: the welds and the contact meter."""
+        d = self.data
+        kernels.check_welds(d.efc_force, d.eq_active, d.xmat, self.index, self.arrays, float(d.time))
+        self.record_weld_events()
+        self.contacts.update(self.model, d)
+
+    def record_weld_events(self) -> None:
+        """Turn the codes check_welds left in arrays["weld_events"] into WeldEvents."""
+        code_fork, f_fork, code_jaw, f_jaw = self.view("weld_events")
+        for code, force in ((code_fork, f_fork), (code_jaw, f_jaw)):
+            if code:
+                self.weld_events.append(WeldEvent(float(self.data.time), kernels.WELD_EVENT_KINDS[int(code)], float(force)))
+
+    def next_noise_row(self) -> np.ndarray:
+        """This tick's standard-normal F/T noise (6,), drawn from `rng` in blocks (the same stream
+        as one draw of 6 per tick)."""
+        if self._noise_next == len(self._noise):
+            self._noise = self.rng.standard_normal((NOISE_BLOCK_TICKS, 6))
+            self._noise_next = 0
+        row = self._noise[self._noise_next]
+        self._noise_next += 1
+        return row
 
     # ---------------------------------------------------------------- person
     def _act_person(self) -> None:
@@ -193,15 +255,18 @@ class FeedingSim:
         food = R_now.T @ (d.xpos[self._food_body] - p_wm)
         R_mouth_food = R_now.T @ d.xmat[self._food_body].reshape(3, 3)
         food_top = float(food[1]) + self.food.extent_m(R_mouth_food[1])
+        # the fork's speed as the person saw it since the last decision
         dp = tip_world - self._last_tip
-        tip_speed = math.sqrt(float(dp @ dp)) / self.model.opt.timestep
+        elapsed = float(d.time) - self._last_person_t_s
+        tip_speed = math.sqrt(float(dp @ dp)) / elapsed if elapsed > 0 else 0.0
         self._last_tip[:] = tip_world
+        self._last_person_t_s = float(d.time)
         upper, lower = self._food_teeth_contacts()
         percept = PersonPercept(
             t_s=float(d.time), p_mouth_fork_tip_m=tip, p_mouth_food_m=food, food_top_mouth_m=food_top,
             fork_tip_speed_m_s=tip_speed, fork_contact_force_N=self.contacts.current_N,
             jaw_rad=float(d.qpos[self._jaw_qadr]),
-            food_on_fork=bool(d.eq_active[self._eq_fork_food]) and not self.food_broken,
+            food_on_fork=self.food_on_fork,
             food_touches_upper_teeth=upper, food_touches_lower_teeth=lower,
             neck_offset_m=d.qpos[self._neck_qadr],
         )
@@ -216,19 +281,13 @@ class FeedingSim:
 
     def _food_teeth_contacts(self) -> tuple[bool, bool]:
         d = self.data
-        upper = lower = False
-        for i in range(d.ncon):
-            c = d.contact[i]
-            g1, g2 = c.geom1, c.geom2
-            if g1 == self._food_geom:
-                other = g2
-            elif g2 == self._food_geom:
-                other = g1
-            else:
-                continue
-            upper |= other in self._upper_teeth
-            lower |= other in self._lower_teeth
-        return upper, lower
+        n = d.ncon
+        if n == 0:
+            return False, False
+        geom = d.contact.geom[:n]
+        with_food = (geom[:, 0] == self._food_geom) | (geom[:, 1] == self._food_geom)
+        others = set(geom[with_food].ravel().tolist()) - {self._food_geom}
+        return bool(others & self._upper_teeth), bool(others & self._lower_teeth)
 
     def _weld_at_current_pose(self, eq_id: int, body1: int, body2: int) -> None:
         m, d = self.model, self.data
@@ -255,35 +314,6 @@ class FeedingSim:
         start = 6 * int(np.count_nonzero(d.eq_active[:eq_id]))
         return d.efc_force[start:start + 3].copy()
 
-    def _check_welds(self) -> None:
-        """Let go of the food where the load beats what holds it (or break a fragile food)."""
-        d = self.data
-        t = float(d.time)
-        if d.eq_active[self._eq_fork_food]:
-            f_fork = d.xmat[self._fork_body].reshape(3, 3).T @ self.weld_force_world_N(self._eq_fork_food)
-            axial = float(f_fork[2])  # > 0: pulled off over the tips of the tines
-            lateral = math.hypot(f_fork[0], f_fork[1])
-            if d.eq_active[self._eq_jaw_food]:
-                self.pull_off_force_N = max(self.pull_off_force_N, axial)
-            total = math.sqrt(axial * axial + lateral * lateral)
-            if self.food.fragile and total > self.food.break_force_N:
-                d.eq_active[self._eq_fork_food] = 0
-                if d.eq_active[self._eq_jaw_food]:
-                    # held by the teeth, the piece tears off the tines and stays in the mouth
-                    self.weld_events.append(WeldEvent(t, "food_tore_off_tines", total))
-                else:
-                    self.food_broken = True
-                    self.weld_events.append(WeldEvent(t, "food_broke", total))
-                return
-            if axial > self.retention_N or lateral > LATERAL_RETENTION_FACTOR * self.retention_N:
-                d.eq_active[self._eq_fork_food] = 0
-                self.weld_events.append(WeldEvent(t, "food_released_from_fork", total))
-        if d.eq_active[self._eq_jaw_food]:
-            f_jaw = float(np.linalg.norm(self.weld_force_world_N(self._eq_jaw_food)))
-            if f_jaw > self.person.params.grip_N:
-                d.eq_active[self._eq_jaw_food] = 0
-                self.weld_events.append(WeldEvent(t, "bite_slipped", f_jaw))
-
     # ---------------------------------------------------------------- sensing
     def ground_truth_food_points_fork(self) -> np.ndarray:
         """Points on the food's surface in the fork-tip frame (N, 3): the scan's ground truth."""
@@ -294,33 +324,51 @@ class FeedingSim:
         pts_world = d.xpos[self._food_body] + _surface_points(self.food) @ R_w_food.T
         return (pts_world - p_wf) @ R_wf
 
+    def read_sensors(self) -> None:
+        """This tick's readings into `arrays` (one F/T noise draw)."""
+        d = self.data
+        kernels.read_sensors(d.qpos, d.qvel, d.site_xpos, d.site_xmat, d.xanchor, d.xaxis, d.sensordata, self.index,
+                             self.next_noise_row(), self.arrays)
+
     def sensors(self) -> SimSensors:
         """What the robot's drivers would read this tick (fresh arrays: the caller may keep them)."""
-        m, d = self.model, self.data
-        J_full = self._jac
-        mujoco.mj_jacSite(m, d, J_full[:3], J_full[3:], self._tip_site)
-        v = J_full[:, self._dofs] @ d.qvel[self._dofs]
-        T = np.empty((4, 4))
-        T[3] = (0.0, 0.0, 0.0, 1.0)
-        T[:3, :3] = d.site_xmat[self._tip_site].reshape(3, 3)
-        T[:3, 3] = d.site_xpos[self._tip_site]
-        raw = reading_from_mujoco(d.sensordata[self._force_sensor:self._force_sensor + 3],
-                                  d.sensordata[self._torque_sensor:self._torque_sensor + 3])
-        reading = raw + self._ft_bias + self.rng.normal(0.0, 1.0, 6) * self._ft_noise_std
+        self.read_sensors()
+        return self.current_sensors()
+
+    def current_sensors(self) -> SimSensors:
+        """The readings last written into `arrays`, as fresh arrays."""
+        v = self.view
         return SimSensors(
-            t_s=float(d.time),
-            q_arm_rad=d.qpos[self._arm_qadr],  # fancy indexing copies
-            dq_arm_rad_s=d.qvel[self._arm_dadr],
-            q_wrist_rad=d.qpos[self._wrist_qadr],
-            T_world_fork=T,
-            J_world_fork_arm=J_full[:, self._arm_dadr],
-            v_world_fork=v,
-            ft_reading=reading,
-            R_world_ft=d.site_xmat[self._ft_site].reshape(3, 3).copy(),
-            p_world_ft_m=d.site_xpos[self._ft_site].copy(),
+            t_s=float(self.data.time), q_arm_rad=v("q_arm_rad").copy(), dq_arm_rad_s=v("dq_arm_rad_s").copy(),
+            q_wrist_rad=v("q_wrist_rad").copy(), T_world_fork=v("T_world_fork").copy(),
+            J_world_fork_arm=v("J_world_fork_arm").copy(), v_world_fork=v("v_world_fork").copy(),
+            ft_reading=v("ft_reading").copy(), R_world_ft=v("R_world_ft").copy(), p_world_ft_m=v("p_world_ft_m").copy(),
         )
 
     # ---------------------------------------------------------------- ground truth
+    @property
+    def quat_world_fork(self) -> np.ndarray:
+        """Fork-tip orientation (w, x, y, z) at the last reading."""
+        return self.view("quat_world_fork")
+
+    @property
+    def food_broken(self) -> bool:
+        return bool(self.arrays[SIM_LAYOUT["food_broken"][0]])
+
+    @property
+    def pull_off_force_N(self) -> float:
+        """Largest pull along the tines while the teeth held the food."""
+        return float(self.arrays[SIM_LAYOUT["pull_off_force_N"][0]])
+
+    @property
+    def retention_N(self) -> float:
+        """This piece's retention, drawn at reset."""
+        return float(self.arrays[SIM_LAYOUT["retention_N"][0]])
+
+    @retention_N.setter
+    def retention_N(self, value: float) -> None:
+        self.arrays[SIM_LAYOUT["retention_N"][0]] = value
+
     @property
     def food_on_fork(self) -> bool:
         return bool(self.data.eq_active[self._eq_fork_food]) and not self.food_broken

@@ -1,0 +1,223 @@
+"""The simulated robot's side of a 1 kHz tick, compiled with numba: sensor reading (joint state,
+fork pose and Jacobian, F/T with bias and noise), actuation (torque limits, the servos' speed
+profile), the welds that hold the food, and the contact meter's sums.
+
+All functions take MjData's own arrays (views that stay valid for the life of the MjData) and
+`FeedingSim`'s preallocated arrays, so a tick allocates nothing and crosses into Python once.
+Compiled with `cache=True` and no `fastmath` (same seed, same bytes).
+
+`SIM_LAYOUT` names the slices of the sim's float64 work array (`FeedingSim.arrays`), `INDEX_LAYOUT`
+those of its int64 index array (`FeedingSim.index`): ids and addresses, looked up once by name.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from numba import njit
+
+JIT = dict(cache=True, nogil=True)
+
+
+def _offsets(layout: tuple[tuple[str, int], ...]) -> dict[str, tuple[int, int]]:
+    """{name: (start, stop)} of consecutive slices of the given sizes."""
+    out, start = {}, 0
+    for name, size in layout:
+        out[name], start = (start, start + size), start + size
+    return out
+
+
+SIM_LAYOUT = _offsets((
+    # this tick's readings (what a robot driver reports)
+    ("q_arm_rad", 7), ("dq_arm_rad_s", 7), ("q_wrist_rad", 2), ("T_world_fork", 16), ("J_world_fork_arm", 42),
+    ("v_world_fork", 6), ("ft_reading", 6), ("R_world_ft", 9), ("p_world_ft_m", 3), ("quat_world_fork", 4),
+    # the trial's sensor and actuator constants, and the servos' moving set point
+    ("ft_bias", 6), ("ft_noise_std", 6), ("torque_limit_Nm", 7), ("servo_setpoint_rad", 2), ("servo_max_step_rad", 1),
+    # the food's hold: retention, lateral factor, fragile (0/1), break force, the bite's grip; outputs
+    ("retention_N", 1), ("lateral_factor", 1), ("fragile", 1), ("break_force_N", 1), ("grip_N", 1),
+    ("pull_off_force_N", 1), ("food_broken", 1), ("weld_events", 4),
+))
+SIM_SIZE = max(stop for _, stop in SIM_LAYOUT.values())
+INDEX_LAYOUT = _offsets((
+    ("arm_qadr", 7), ("arm_dadr", 7), ("wrist_qadr", 2), ("wrist_dadr", 2), ("jacobian_joints", 9), ("jacobian_dofs", 9),
+    ("arm_act", 7), ("wrist_act", 2), ("tip_site", 1), ("ft_site", 1), ("fork_body", 1), ("eq_fork_food", 1),
+    ("eq_jaw_food", 1), ("force_adr", 1), ("torque_adr", 1),
+))
+INDEX_SIZE = max(stop for _, stop in INDEX_LAYOUT.values())
+
+# Weld event codes in arrays["weld_events"] = [fork code, fork force N, jaw code, jaw force N]
+WELD_NONE, WELD_TORE_OFF, WELD_BROKE, WELD_RELEASED, WELD_SLIPPED = 0, 1, 2, 3, 4
+WELD_EVENT_KINDS = {WELD_TORE_OFF: "food_tore_off_tines", WELD_BROKE: "food_broke",
+                    WELD_RELEASED: "food_released_from_fork", WELD_SLIPPED: "bite_slipped"}
+
+_Q, _DQ, _QW = SIM_LAYOUT["q_arm_rad"][0], SIM_LAYOUT["dq_arm_rad_s"][0], SIM_LAYOUT["q_wrist_rad"][0]
+_T, _J, _V = SIM_LAYOUT["T_world_fork"][0], SIM_LAYOUT["J_world_fork_arm"][0], SIM_LAYOUT["v_world_fork"][0]
+_FT, _RFT, _PFT = SIM_LAYOUT["ft_reading"][0], SIM_LAYOUT["R_world_ft"][0], SIM_LAYOUT["p_world_ft_m"][0]
+_QUAT, _BIAS, _STD = SIM_LAYOUT["quat_world_fork"][0], SIM_LAYOUT["ft_bias"][0], SIM_LAYOUT["ft_noise_std"][0]
+_TLIM, _SERVO, _SERVO_STEP = SIM_LAYOUT["torque_limit_Nm"][0], SIM_LAYOUT["servo_setpoint_rad"][0], SIM_LAYOUT["servo_max_step_rad"][0]
+_RET, _LAT, _FRAG = SIM_LAYOUT["retention_N"][0], SIM_LAYOUT["lateral_factor"][0], SIM_LAYOUT["fragile"][0]
+_BREAK, _GRIP, _PULL = SIM_LAYOUT["break_force_N"][0], SIM_LAYOUT["grip_N"][0], SIM_LAYOUT["pull_off_force_N"][0]
+_BROKEN, _WELD = SIM_LAYOUT["food_broken"][0], SIM_LAYOUT["weld_events"][0]
+_I_ARM_Q, _I_ARM_D = INDEX_LAYOUT["arm_qadr"][0], INDEX_LAYOUT["arm_dadr"][0]
+_I_WQ, _I_WD = INDEX_LAYOUT["wrist_qadr"][0], INDEX_LAYOUT["wrist_dadr"][0]
+_I_JJ, _I_JD = INDEX_LAYOUT["jacobian_joints"][0], INDEX_LAYOUT["jacobian_dofs"][0]
+_I_ARM_ACT, _I_WRIST_ACT = INDEX_LAYOUT["arm_act"][0], INDEX_LAYOUT["wrist_act"][0]
+_I_TIP, _I_FT, _I_FORK = INDEX_LAYOUT["tip_site"][0], INDEX_LAYOUT["ft_site"][0], INDEX_LAYOUT["fork_body"][0]
+_I_EQF, _I_EQJ = INDEX_LAYOUT["eq_fork_food"][0], INDEX_LAYOUT["eq_jaw_food"][0]
+_I_FADR, _I_TADR = INDEX_LAYOUT["force_adr"][0], INDEX_LAYOUT["torque_adr"][0]
+
+
+@njit(**JIT)
+def mat2quat(mat: np.ndarray, quat: np.ndarray) -> None:
+    """mujoco.mju_mat2Quat: rotation matrix (9,) row-major -> unit quaternion (4,) [w, x, y, z]."""
+    if mat[0] + mat[4] + mat[8] > 0:
+        quat[0] = 0.5 * math.sqrt(1.0 + mat[0] + mat[4] + mat[8])
+        quat[1] = 0.25 * (mat[7] - mat[5]) / quat[0]
+        quat[2] = 0.25 * (mat[2] - mat[6]) / quat[0]
+        quat[3] = 0.25 * (mat[3] - mat[1]) / quat[0]
+    elif mat[0] > mat[4] and mat[0] > mat[8]:
+        quat[1] = 0.5 * math.sqrt(1.0 + mat[0] - mat[4] - mat[8])
+        quat[0] = 0.25 * (mat[7] - mat[5]) / quat[1]
+        quat[2] = 0.25 * (mat[1] + mat[3]) / quat[1]
+        quat[3] = 0.25 * (mat[2] + mat[6]) / quat[1]
+    elif mat[4] > mat[8]:
+        quat[2] = 0.5 * math.sqrt(1.0 - mat[0] + mat[4] - mat[8])
+        quat[0] = 0.25 * (mat[2] - mat[6]) / quat[2]
+        quat[1] = 0.25 * (mat[1] + mat[3]) / quat[2]
+        quat[3] = 0.25 * (mat[5] + mat[7]) / quat[2]
+    else:
+        quat[3] = 0.5 * math.sqrt(1.0 - mat[0] - mat[4] + mat[8])
+        quat[0] = 0.25 * (mat[3] - mat[1]) / quat[3]
+        quat[1] = 0.25 * (mat[2] + mat[6]) / quat[3]
+        quat[2] = 0.25 * (mat[5] + mat[7]) / quat[3]
+    norm = math.sqrt(quat[0] ** 2 + quat[1] ** 2 + quat[2] ** 2 + quat[3] ** 2)
+    for i in range(4):
+        quat[i] /= norm
+
+
+@njit(**JIT)
+def read_sensors(qpos, qvel, site_xpos, site_xmat, xanchor, xaxis, sensordata, index, noise_row, arrays) -> None:
+    """Fill this tick's readings in `arrays` (SIM_LAYOUT) from MjData after a step.
+
+    The fork-tip Jacobian is built from the hinge axes and anchors (each column [axis x (p_tip -
+    anchor); axis]), which is what mj_jacSite computes for this chain of hinges. The F/T reading
+    is the ATI convention (the wrench the fork side applies to the sensor) plus bias and noise:
+    `noise_row` (6,) is this tick's standard-normal draw."""
+    tip, ft = index[_I_TIP], index[_I_FT]
+    for i in range(7):
+        arrays[_Q + i] = qpos[index[_I_ARM_Q + i]]
+        arrays[_DQ + i] = qvel[index[_I_ARM_D + i]]
+    for i in range(2):
+        arrays[_QW + i] = qpos[index[_I_WQ + i]]
+    for r in range(3):
+        for c in range(3):
+            arrays[_T + 4 * r + c] = site_xmat[tip, 3 * r + c]
+            arrays[_RFT + 3 * r + c] = site_xmat[ft, 3 * r + c]
+        arrays[_T + 4 * r + 3] = site_xpos[tip, r]
+        arrays[_PFT + r] = site_xpos[ft, r]
+    arrays[_T + 12] = arrays[_T + 13] = arrays[_T + 14] = 0.0
+    arrays[_T + 15] = 1.0
+    mat2quat(site_xmat[tip], arrays[_QUAT:_QUAT + 4])
+    v = np.zeros(6)
+    for c in range(9):  # 7 arm joints, then scoop and twirl
+        j = index[_I_JJ + c]
+        ax, ay, az = xaxis[j, 0], xaxis[j, 1], xaxis[j, 2]
+        rx = site_xpos[tip, 0] - xanchor[j, 0]
+        ry = site_xpos[tip, 1] - xanchor[j, 1]
+        rz = site_xpos[tip, 2] - xanchor[j, 2]
+        col = (ay * rz - az * ry, az * rx - ax * rz, ax * ry - ay * rx, ax, ay, az)
+        qd = qvel[index[_I_JD + c]]
+        for r in range(6):
+            v[r] += col[r] * qd
+            if c < 7:
+                arrays[_J + 7 * r + c] = col[r]
+    arrays[_V:_V + 6] = v
+    fa, ta = index[_I_FADR], index[_I_TADR]
+    for i in range(3):
+        arrays[_FT + i] = -sensordata[fa + i] + arrays[_BIAS + i] + noise_row[i] * arrays[_STD + i]
+        arrays[_FT + 3 + i] = -sensordata[ta + i] + arrays[_BIAS + 3 + i] + noise_row[3 + i] * arrays[_STD + 3 + i]
+
+
+@njit(**JIT)
+def actuate(tau_Nm, q_wrist_target_rad, index, ctrl, arrays) -> None:
+    """Arm torques within their limits (on top of gravity compensation) and the servos' set points,
+    which move towards the target at most at the servo's no-load speed."""
+    for i in range(7):
+        lim = arrays[_TLIM + i]
+        ctrl[index[_I_ARM_ACT + i]] = min(max(tau_Nm[i], -lim), lim)
+    step = arrays[_SERVO_STEP]
+    for i in range(2):
+        s = arrays[_SERVO + i]
+        s = s + min(max(q_wrist_target_rad[i] - s, -step), step)
+        arrays[_SERVO + i] = s
+        ctrl[index[_I_WRIST_ACT + i]] = s
+
+
+@njit(**JIT)
+def _weld_rows_start(eq_active_at_step, eq_id) -> int:
+    """First efc row of weld `eq_id`: MuJoCo puts equality rows first, six per active weld in id order."""
+    start = 0
+    for e in range(eq_id):
+        start += 6 if eq_active_at_step[e] else 0
+    return start
+
+
+@njit(**JIT)
+def check_welds(efc_force, eq_active, xmat, index, arrays, t_s) -> None:
+    """Let go of the food where the load beats what holds it (or break a fragile food).
+
+    Reads the welds' constraint forces of the step just taken; switches a weld off in `eq_active`
+    and writes [fork code, force, jaw code, force] into arrays["weld_events"] (codes WELD_*)."""
+    eq_fork, eq_jaw = index[_I_EQF], index[_I_EQJ]
+    at_step = eq_active.copy()  # the rows of this step's efc_force follow the welds active in it
+    for i in range(4):
+        arrays[_WELD + i] = 0.0
+    if at_step[eq_fork]:
+        s = _weld_rows_start(at_step, eq_fork)
+        fork = index[_I_FORK]
+        f = np.empty(3)
+        for r in range(3):  # the weld's load in the fork frame: R^T f_world
+            f[r] = xmat[fork, r] * efc_force[s] + xmat[fork, 3 + r] * efc_force[s + 1] + xmat[fork, 6 + r] * efc_force[s + 2]
+        axial = f[2]  # > 0: pulled off over the tips of the tines
+        lateral = math.hypot(f[0], f[1])
+        if at_step[eq_jaw]:
+            arrays[_PULL] = max(arrays[_PULL], axial)
+        total = math.sqrt(axial * axial + lateral * lateral)
+        if arrays[_FRAG] > 0 and total > arrays[_BREAK]:
+            eq_active[eq_fork] = 0
+            if at_step[eq_jaw]:  # held by the teeth, the piece tears off the tines and stays in the mouth
+                arrays[_WELD], arrays[_WELD + 1] = WELD_TORE_OFF, total
+            else:
+                arrays[_BROKEN] = 1.0
+                arrays[_WELD], arrays[_WELD + 1] = WELD_BROKE, total
+            return
+        if axial > arrays[_RET] or lateral > arrays[_LAT] * arrays[_RET]:
+            eq_active[eq_fork] = 0
+            arrays[_WELD], arrays[_WELD + 1] = WELD_RELEASED, total
+    if at_step[eq_jaw]:
+        s = _weld_rows_start(at_step, eq_jaw)
+        f_jaw = math.sqrt(efc_force[s] ** 2 + efc_force[s + 1] ** 2 + efc_force[s + 2] ** 2)
+        if f_jaw > arrays[_GRIP]:
+            eq_active[eq_jaw] = 0
+            arrays[_WELD + 2], arrays[_WELD + 3] = WELD_SLIPPED, f_jaw
+
+
+@njit(**JIT)
+def contact_totals(geom, efc_address, efc_force, is_robot, group_of, totals) -> None:
+    """Normal force (N) of the robot's contacts on each group of the person's geoms, into totals.
+
+    Elliptic cones (the scene's): a contact's first efc row is its normal force, what
+    mj_contactForce returns as force[0]."""
+    totals[:] = 0.0
+    for i in range(geom.shape[0]):
+        g1, g2 = geom[i, 0], geom[i, 1]
+        if is_robot[g1] and group_of[g2] >= 0:
+            group = group_of[g2]
+        elif is_robot[g2] and group_of[g1] >= 0:
+            group = group_of[g1]
+        else:
+            continue
+        adr = efc_address[i]
+        if adr >= 0:
+            totals[group] += abs(efc_force[adr])
