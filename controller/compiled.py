@@ -6,17 +6,14 @@ what the trial loop calls once per tick, and tests hold them to the reference wi
 Everything is compiled with `cache=True` and without `fastmath`, so a process pays the compile
 once, later processes load it from disk, and results stay bit-for-bit reproducible.
 
-Array contract of `control_torques` (world frame = robot base, units in the names):
-    q_rad (7,), dq_rad_s (7,), T_world_fork (4, 4), J_world_fork (6, 7), v_world_fork (6,)
-    wrench_ext_world (6,)           external wrench on the fork (see external_wrench_world)
-    T_desired (4, 4), v_desired (6,) the impedance set point
-    gains (6, 2)                    columns kP, kI [Hz] per mouth-frame axis
-    integral_mouth_Ns (6,)          the PI integral, updated in place
-    R_world_mouth (3, 3), q_posture_rad (7,)
-    N_null (7, 7)                   the posture projector, refreshed in place every `refresh` ticks
-    counters (2,) int64             [ticks since start, tared (0/1)]
-    imp (8,)                        ImpedanceParams as impedance_vector() packs them
-    tau_Nm (7,)                     output
+The array contract of a tick (`control_step`): the controller's state is one float64 array laid
+out as CONTROL_LAYOUT (`ControlArrays`: T_desired (4, 4), v_desired (6,), kP and kI (6,) per
+mouth-frame axis, the PI integral, the external wrench, R_world_mouth, the posture and its
+null-space projector, the F/T bias, the commanded torques, the impedance parameters and a few
+scalars); the robot's readings come as arrays (q_rad (7,), dq_rad_s (7,), T_world_fork (4, 4),
+J_world_fork (6, 7), v_world_fork (6,), the raw F/T reading (6,) and R_world_ft (3, 3)); the plan
+as one (N, TRAJ_COLUMNS) array (`pack_trajectory`). FeedingController's attributes are views of
+the same array, so its Python phase machine and the compiled tick share one state.
 """
 
 from __future__ import annotations
@@ -31,11 +28,50 @@ from controller.config import ImpedanceParams
 JIT = dict(cache=True, nogil=True)
 
 
+def _offsets(layout: tuple[tuple[str, tuple[int, ...]], ...]) -> dict[str, tuple[int, int, tuple[int, ...]]]:
+    """{name: (start, stop, shape)} of consecutive slices."""
+    out, start = {}, 0
+    for name, shape in layout:
+        size = int(np.prod(shape))
+        out[name], start = (start, start + size, shape), start + size
+    return out
+
+
+CONTROL_LAYOUT = _offsets((
+    ("T_desired", (4, 4)), ("v_desired", (6,)), ("q_wrist_target", (2,)), ("quat_desired_wxyz", (4,)),
+    ("kP", (6,)), ("kI", (6,)), ("integral_mouth_Ns", (6,)), ("wrench_ext_world", (6,)), ("R_world_mouth", (3, 3)),
+    ("q_posture", (7,)), ("N_null", (7, 7)), ("ft_bias", (6,)), ("tau_Nm", (7,)), ("impedance", (8,)),
+    # payload mass [kg], tared (0/1), ticks of the posture projector, control period [s], safety limit [N],
+    # the next time the phase machine wants a turn [s], the plan's start [s] and sample period [s]
+    ("scalars", (8,)),
+))
+CONTROL_SIZE = max(stop for stop in (v[1] for v in CONTROL_LAYOUT.values()))
+S_MASS, S_TARED, S_TICKS, S_DT, S_LIMIT, S_WAKE, S_TRAJ_T0, S_TRAJ_DT = range(8)
+# pack_trajectory's columns: p (3), v (3), w (3), q_wrist (2), R row-major (9), quat wxyz (4)
+TRAJ_COLUMNS = 24
+
+
+class ControlArrays:
+    """One float64 array holding a controller's tick state, with a named view per CONTROL_LAYOUT entry."""
+
+    def __init__(self) -> None:
+        self.buffer = np.zeros(CONTROL_SIZE)
+        for name, (start, stop, shape) in CONTROL_LAYOUT.items():
+            setattr(self, name, self.buffer[start:stop].reshape(shape))
+
+
 def impedance_vector(params: ImpedanceParams) -> np.ndarray:
     """ImpedanceParams as the (8,) array the kernels take, in field order."""
     return np.array([params.stiffness_trans_N_m, params.stiffness_rot_Nm_rad, params.damping_trans_Ns_m,
                      params.damping_rot_Nms_rad, params.null_stiffness_Nm_rad, params.null_damping_Nms_rad,
                      params.integral_limit_Ns, params.force_deadband_N])
+
+
+def pack_trajectory(p_world_m, v_world_m_s, w_world_rad_s, q_wrist_rad, R_world_fork, quat_wxyz) -> np.ndarray:
+    """A trajectory's samples as one (N, TRAJ_COLUMNS) array for the compiled tick."""
+    n = len(p_world_m)
+    return np.ascontiguousarray(np.concatenate([p_world_m, v_world_m_s, w_world_rad_s, q_wrist_rad,
+                                                np.reshape(R_world_fork, (n, 9)), quat_wxyz], axis=1), dtype=float)
 
 
 @njit(**JIT)
@@ -90,14 +126,14 @@ def impedance_wrench(T_world_desired, v_world_desired, T_world_fork, v_world_for
 
 
 @njit(**JIT)
-def reactivity_update(f_m_mouth, gains, integral_mouth_Ns, dt_s, limit_Ns, deadband_N, out) -> None:
+def reactivity_update(f_m_mouth, kP, kI_Hz, integral_mouth_Ns, dt_s, limit_Ns, deadband_N, out) -> None:
     """ForceReactivity.update: integrate the deadbanded f_m (6,) and write fbar_m (6,) into out."""
     for i in range(6):
         f = f_m_mouth[i]
         mag = max(abs(f) - deadband_N, 0.0)
         f = math.copysign(mag, f) if f != 0.0 else 0.0
         integral_mouth_Ns[i] = min(max(integral_mouth_Ns[i] + f * dt_s, -limit_Ns), limit_Ns)
-        out[i] = gains[i, 0] * f + gains[i, 1] * integral_mouth_Ns[i]
+        out[i] = kP[i] * f + kI_Hz[i] * integral_mouth_Ns[i]
 
 
 @njit(**JIT)
@@ -131,41 +167,79 @@ def sample_index(t_rel_s: float, dt_s: float, n: int) -> int:
 
 
 @njit(**JIT)
-def desired_from_trajectory(k, p_world_m, R_world_fork, v_world_m_s, w_world_rad_s, q_wrist_rad, quat_wxyz,
-                            T_desired, v_desired, q_wrist_target, quat_desired) -> None:
-    """FeedingController._desired_from_trajectory for sample k, in place."""
-    held = k == p_world_m.shape[0] - 1
+def desired_from_trajectory(traj, k, T_desired, v_desired, q_wrist_target, quat_desired) -> None:
+    """FeedingController._desired_from_trajectory for sample k of a packed trajectory, in place."""
+    held = k == traj.shape[0] - 1
     for i in range(3):
         for j in range(3):
-            T_desired[i, j] = R_world_fork[k, i, j]
-        T_desired[i, 3] = p_world_m[k, i]
-        v_desired[i] = 0.0 if held else v_world_m_s[k, i]
-        v_desired[3 + i] = 0.0 if held else w_world_rad_s[k, i]
+            T_desired[i, j] = traj[k, 11 + 3 * i + j]
+        T_desired[i, 3] = traj[k, i]
+        v_desired[i] = 0.0 if held else traj[k, 3 + i]
+        v_desired[3 + i] = 0.0 if held else traj[k, 6 + i]
     T_desired[3, 0] = T_desired[3, 1] = T_desired[3, 2] = 0.0
     T_desired[3, 3] = 1.0
-    q_wrist_target[0] = q_wrist_rad[k, 0]
-    q_wrist_target[1] = q_wrist_rad[k, 1]
-    quat_desired[:] = quat_wxyz[k]
+    q_wrist_target[0] = traj[k, 9]
+    q_wrist_target[1] = traj[k, 10]
+    for i in range(4):
+        quat_desired[i] = traj[k, 20 + i]
 
 
 @njit(**JIT)
 def control_torques(q_rad, dq_rad_s, T_world_fork, J_world_fork, v_world_fork, wrench_ext_world, T_desired,
-                    v_desired, gains, integral_mouth_Ns, R_world_mouth, q_posture_rad, N_null, counters, imp,
-                    dt_s, refresh_ticks, tau_Nm) -> None:
+                    v_desired, kP, kI_Hz, integral_mouth_Ns, R_world_mouth, q_posture_rad, N_null, scalars, imp,
+                    refresh_ticks, tau_Nm) -> None:
     """FeedingController._torques: impedance, PI force reactivity once tared, posture in the null space."""
     f = np.empty(6)
     impedance_wrench(T_desired, v_desired, T_world_fork, v_world_fork, imp, f)
-    if counters[1]:
+    if scalars[S_TARED] > 0.0:
         # f_m: the wrench the tool exerts on its surroundings, mouth frame
         f_m = np.empty(6)
         f_m[:3] = -(R_world_mouth.T @ wrench_ext_world[:3])
         f_m[3:] = -(R_world_mouth.T @ wrench_ext_world[3:])
         fbar = np.empty(6)
-        reactivity_update(f_m, gains, integral_mouth_Ns, dt_s, imp[6], imp[7], fbar)
+        reactivity_update(f_m, kP, kI_Hz, integral_mouth_Ns, scalars[S_DT], imp[6], imp[7], fbar)
         f[:3] -= R_world_mouth @ fbar[:3]
         f[3:] -= R_world_mouth @ fbar[3:]
-    if counters[0] % refresh_ticks == 0:
+    if int(scalars[S_TICKS]) % refresh_ticks == 0:
         null_space_projector(J_world_fork, N_null)
-    counters[0] += 1
+    scalars[S_TICKS] += 1.0
     tau_posture = imp[4] * (q_posture_rad - q_rad) - imp[5] * dq_rad_s
     tau_Nm[:] = J_world_fork.T @ f + N_null @ tau_posture
+
+
+def _view(name: str) -> tuple[int, int]:
+    start, stop, _ = CONTROL_LAYOUT[name]
+    return start, stop
+
+
+_TD, _VD, _QWT, _QD = _view("T_desired"), _view("v_desired"), _view("q_wrist_target"), _view("quat_desired_wxyz")
+_KP, _KI, _INT, _WEXT = _view("kP"), _view("kI"), _view("integral_mouth_Ns"), _view("wrench_ext_world")
+_RM, _QP, _NN, _BIAS = _view("R_world_mouth"), _view("q_posture"), _view("N_null"), _view("ft_bias")
+_TAU, _IMP, _SC = _view("tau_Nm"), _view("impedance"), _view("scalars")
+WAKE = 1  # control_step's return: the phase machine must run this tick (time, or the force limit)
+
+
+@njit(**JIT)
+def control_step(ctl, t_s, q_rad, dq_rad_s, T_world_fork, J_world_fork, v_world_fork, ft_reading, R_world_ft,
+                 traj, refresh_ticks) -> int:
+    """One tick of the controller between phase-machine turns: the external wrench, the software
+    stop's check, the plan's set point and the torques into ctl's tau_Nm.
+
+    Returns WAKE, with only the wrench updated, when the phase machine must run first: its wake
+    time has come, or the force is past the safety limit once the sensor is tared."""
+    sc = ctl[_SC[0]:_SC[1]]
+    wext = ctl[_WEXT[0]:_WEXT[1]]
+    external_wrench_world(ft_reading, ctl[_BIAS[0]:_BIAS[1]], R_world_ft, sc[S_MASS], wext)
+    if sc[S_TARED] > 0.0 and math.sqrt(wext[0] ** 2 + wext[1] ** 2 + wext[2] ** 2) > sc[S_LIMIT]:
+        return WAKE
+    if t_s >= sc[S_WAKE]:
+        return WAKE
+    T_des = ctl[_TD[0]:_TD[1]].reshape((4, 4))
+    v_des = ctl[_VD[0]:_VD[1]]
+    k = sample_index(t_s - sc[S_TRAJ_T0], sc[S_TRAJ_DT], traj.shape[0])
+    desired_from_trajectory(traj, k, T_des, v_des, ctl[_QWT[0]:_QWT[1]], ctl[_QD[0]:_QD[1]])
+    control_torques(q_rad, dq_rad_s, T_world_fork, J_world_fork, v_world_fork, wext, T_des, v_des,
+                    ctl[_KP[0]:_KP[1]], ctl[_KI[0]:_KI[1]], ctl[_INT[0]:_INT[1]], ctl[_RM[0]:_RM[1]].reshape((3, 3)),
+                    ctl[_QP[0]:_QP[1]], ctl[_NN[0]:_NN[1]].reshape((7, 7)), sc, ctl[_IMP[0]:_IMP[1]], refresh_ticks,
+                    ctl[_TAU[0]:_TAU[1]])
+    return 0

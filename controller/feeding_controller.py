@@ -9,6 +9,8 @@ from __future__ import annotations
 import numpy as np
 
 from controller.bite_detection import bite_detected
+from controller.compiled import (S_DT, S_LIMIT, S_MASS, S_TARED, S_TICKS, S_TRAJ_DT, S_TRAJ_T0, S_WAKE, ControlArrays,
+                                 impedance_vector, pack_trajectory)
 from controller.config import ControllerParams, MethodConfig, gains_6
 from controller.kinematics import (ForkChain, R_world_flange_facing, T_flange_fork, forward_kinematics,
                                    wrist_for_fork_pitch)
@@ -27,8 +29,36 @@ RELEASE_QUIET_S = 0.25  # exit_on="release": the bite's force has been gone this
 NULL_SPACE_REFRESH_TICKS = 10  # the posture projector changes slowly with q; refresh it every 10 ms
 
 
+class _InArrays:
+    """An attribute kept in the controller's ControlArrays: reading gives the view, assigning copies into it."""
+
+    def __set_name__(self, owner, name: str) -> None:
+        self.name = name
+
+    def __get__(self, obj, objtype=None):
+        return self if obj is None else getattr(obj.arrays, self.name)
+
+    def __set__(self, obj, value) -> None:
+        getattr(obj.arrays, self.name)[...] = value
+
+
 class FeedingController:
-    """One bite transfer with one method's gains."""
+    """One bite transfer with one method's gains.
+
+    `step(state)` is the whole controller in plain Python (the reference). Its tick state lives in
+    `arrays` (controller.compiled.ControlArrays), so a compiled loop can run the ticks between the
+    phase machine's turns (`control_step`) and call `step` only from `next_wake_s()` on, on a
+    capture, a confirmation or a force past the limit; `sync_arrays` keeps the scalars current."""
+
+    T_desired = _InArrays()
+    v_desired = _InArrays()
+    q_wrist_target = _InArrays()
+    quat_desired_wxyz = _InArrays()
+    kP = _InArrays()
+    kI = _InArrays()
+    wrench_ext_world = _InArrays()
+    R_world_mouth = _InArrays()
+    q_posture = _InArrays()
 
     def __init__(self, method: MethodConfig, params: ControllerParams, chain: ForkChain, dt_s: float = 0.001):
         self.method = method
@@ -37,8 +67,12 @@ class FeedingController:
         self.dt_s = dt_s
         self.phase = Phase.CONFIRM_SCAN
         self.events: list[Event] = []
-        self.reactivity = ForceReactivity(params.impedance.integral_limit_Ns, params.impedance.force_deadband_N)
-        self.wrench = WrenchEstimator(chain.fork_mass_kg)
+        self.arrays = ControlArrays()
+        self.arrays.impedance[:] = impedance_vector(params.impedance)
+        self.arrays.scalars[[S_DT, S_LIMIT]] = dt_s, params.safety_force_limit_N
+        self.reactivity = ForceReactivity(params.impedance.integral_limit_Ns, params.impedance.force_deadband_N,
+                                          integral=self.arrays.integral_mouth_Ns)
+        self.wrench = WrenchEstimator(chain.fork_mass_kg, bias=self.arrays.ft_bias)
         self.R_world_mouth = R_WORLD_MOUTH_EXPECTED.copy()
         self.q_posture = chain.q_nominal_rad.copy()
         tp = params.trajectory
@@ -48,6 +82,7 @@ class FeedingController:
         self.wrist_face = np.array([0.0, self.wrist_scan[1]])  # fork hanging down, out of the camera's view
         self.R_world_flange = forward_kinematics(chain, np.r_[chain.q_nominal_rad, 0.0, 0.0]).T_world_flange[:3, :3]
         self.trajectory: Trajectory | None = None
+        self.trajectory_packed = np.zeros((1, 24))  # the plan as controller.compiled.pack_trajectory gives it
         self.planned: list[Trajectory] = []  # every plan, for the log
         self.plan_times: list[float] = []
         self._traj_t0 = 0.0
@@ -68,8 +103,6 @@ class FeedingController:
         self.bite_time_s: float | None = None
         self.abort_reason = ""
         self.quat_desired_wxyz = np.array([1.0, 0.0, 0.0, 0.0])
-        self._N_null: np.ndarray | None = None
-        self._ticks = 0
         self._quiet_since: float | None = None
 
     # ---------------------------------------------------------------- helpers
@@ -86,6 +119,9 @@ class FeedingController:
         self.planned.append(self.trajectory)
         self.plan_times.append(t)
         self._traj_t0 = t
+        tr = self.trajectory
+        self.trajectory_packed = pack_trajectory(tr.p_world_m, tr.v_world_m_s, tr.w_world_rad_s, tr.q_wrist_rad,
+                                                 tr.R_world_fork, tr.quat_wxyz)
 
     def _traj_done(self, t: float) -> bool:
         return self.trajectory is not None and t - self._traj_t0 >= self.trajectory.duration_s
@@ -93,7 +129,6 @@ class FeedingController:
     def _desired_from_trajectory(self, t: float) -> None:
         tr = self.trajectory
         k = tr.sample(t - self._traj_t0)
-        self.T_desired = np.empty((4, 4))
         self.T_desired[3] = (0.0, 0.0, 0.0, 1.0)
         self.T_desired[:3, :3] = tr.R_world_fork[k]
         self.T_desired[:3, 3] = tr.p_world_m[k]
@@ -121,6 +156,30 @@ class FeedingController:
         self._hold_w = state.q_wrist_rad.copy()
         self._plan([hold_segment("start", state.T_world_fork[:3, 3], state.q_wrist_rad, 0.0, self.dt_s)], state.t_s)
         self._enter(Phase.CONFIRM_SCAN, state.t_s)
+        self.sync_arrays()
+
+    def next_wake_s(self) -> float:
+        """The earliest time at which the phase machine can act on its own clock: until then (short
+        of a capture, a confirmation or a force past the limit) `step` would only follow the plan.
+        Two ticks early, so float rounding never makes a loop miss the tick a condition turns true."""
+        tp, phase, margin = self.params.trajectory, self.phase, 2.0 * self.dt_s
+        end = self._traj_t0 + (self.trajectory.duration_s if self.trajectory is not None else 0.0)
+        if phase in (Phase.SCAN_MOVE, Phase.FACE_MOVE, Phase.ENTRY, Phase.EXIT):
+            return end - margin
+        if phase == Phase.APPROACH:  # its last TARE_WINDOW_S collects rest samples
+            return end - TARE_WINDOW_S - margin
+        if phase == Phase.SCAN:
+            return self._phase_t0 + tp.capture_settle_s - margin
+        if phase == Phase.FACE_DETECT:
+            return self._phase_t0 + tp.capture_settle_s - TARE_WINDOW_S - margin
+        return -np.inf  # confirmations and the wait for the bite watch every tick
+
+    def sync_arrays(self) -> None:
+        """Write the phase machine's scalars (payload, tare, wake time, plan timing) into `arrays`."""
+        sc = self.arrays.scalars
+        sc[S_MASS], sc[S_TARED] = self.wrench.payload_mass_kg, float(self.wrench.tared)
+        sc[S_WAKE], sc[S_TRAJ_T0] = self.next_wake_s(), self._traj_t0
+        sc[S_TRAJ_DT] = self.trajectory._dt() if self.trajectory is not None else 1.0
 
     def abort(self, reason: str, t_s: float) -> None:
         """End the transfer here (e.g. the proctor declined a confirmation); the reason is kept."""
@@ -145,10 +204,13 @@ class FeedingController:
         if not self.phase.terminal:
             request = self._advance(state)
         if self.phase in (Phase.SAFETY_STOP, Phase.ESTOP):
-            return self._hold_command(state)
-        if self.trajectory is not None:
-            self._desired_from_trajectory(t)
-        return Command(self._torques(state), self.q_wrist_target.copy(), request)
+            command = self._hold_command(state)
+        else:
+            if self.trajectory is not None:
+                self._desired_from_trajectory(t)
+            command = Command(self._torques(state), self.q_wrist_target.copy(), request)
+        self.sync_arrays()
+        return command
 
     def _freeze(self, state: RobotState) -> None:
         self._hold_T = state.T_world_fork.copy()
@@ -163,10 +225,11 @@ class FeedingController:
         return Command(tau, self._hold_w.copy(), None)
 
     def _posture_projector(self, state: RobotState) -> np.ndarray:
-        if self._N_null is None or self._ticks % NULL_SPACE_REFRESH_TICKS == 0:
-            self._N_null = null_space_projector(state.J_world_fork)
-        self._ticks += 1
-        return self._N_null
+        sc = self.arrays.scalars
+        if int(sc[S_TICKS]) % NULL_SPACE_REFRESH_TICKS == 0:
+            self.arrays.N_null[:] = null_space_projector(state.J_world_fork)
+        sc[S_TICKS] += 1.0
+        return self.arrays.N_null
 
     def _torques(self, state: RobotState) -> np.ndarray:
         f = impedance_wrench(self.T_desired, self.v_desired, state.T_world_fork, state.v_world_fork, self.params.impedance)

@@ -31,8 +31,9 @@ def impedance_wrench(T_world_desired: np.ndarray, v_world_desired: np.ndarray, T
 class ForceReactivity:
     """The PI term on the measured tool wrench, in the mouth frame."""
 
-    def __init__(self, integral_limit_Ns: float, deadband_N: float):
-        self.integral_mouth_Ns = np.zeros(6)
+    def __init__(self, integral_limit_Ns: float, deadband_N: float, integral: np.ndarray | None = None):
+        """integral: (6,) array to keep the integral in (updated in place), e.g. a ControlArrays view."""
+        self.integral_mouth_Ns = np.zeros(6) if integral is None else integral
         self.integral_limit_Ns = integral_limit_Ns
         self.deadband_N = deadband_N
 

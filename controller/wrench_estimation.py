@@ -14,9 +14,10 @@ GRAVITY_WORLD_M_S2 = np.array([0.0, 0.0, -9.81])
 
 
 class WrenchEstimator:
-    def __init__(self, payload_mass_prior_kg: float):
+    def __init__(self, payload_mass_prior_kg: float, bias: np.ndarray | None = None):
+        """bias: (6,) array to keep the bias in (updated in place), e.g. a ControlArrays view."""
         self.payload_mass_kg = payload_mass_prior_kg
-        self.bias = np.zeros(6)
+        self.bias = np.zeros(6) if bias is None else bias
         self.tared = False
         self._samples: list[tuple[np.ndarray, np.ndarray]] = []
         self._calibration: list[tuple[np.ndarray, np.ndarray]] = []
@@ -36,7 +37,7 @@ class WrenchEstimator:
             self._calibration.append((r, R))
             if len(self._calibration) >= 2:
                 self._estimate_mass()
-        self.bias = r - np.concatenate([self._weight_in_sensor(R), np.zeros(3)])
+        self.bias[:] = r - np.concatenate([self._weight_in_sensor(R), np.zeros(3)])
         self.tared = True
 
     def _estimate_mass(self) -> None:

@@ -37,7 +37,7 @@ LATERAL_RETENTION_FACTOR = 3.0
 RETENTION_SPREAD = 0.25
 LOWER_TEETH = ("lower_teeth",)
 SERVO_SPEED_LIMIT_RAD_S = 10.79  # XC330-M288-T no-load speed at 12 V
-NOISE_BLOCK_TICKS = 4096
+NOISE_BLOCK_TICKS = 8192
 
 
 def build_model(food: FoodSpec) -> mujoco.MjModel:
@@ -149,7 +149,7 @@ class FeedingSim:
                    lateral_factor=LATERAL_RETENTION_FACTOR, fragile=float(food.fragile),
                    break_force_N=food.break_force_N, grip_N=person.grip_N)
         self._noise = np.zeros((0, 6))  # standard-normal F/T noise, drawn from rng in blocks
-        self._noise_next = 0
+        self.noise_pos = np.zeros(1, dtype=np.int64)  # the next row of it
         self._tick = 0
         self._last_tip = np.zeros(3)
         self._last_person_t_s = 0.0
@@ -202,6 +202,8 @@ class FeedingSim:
         self.view("pull_off_force_N")[0] = 0.0
         self.contacts = ContactMeter(m)
         self._tick = 0
+        self._noise = np.zeros((0, 6))
+        self.noise_pos[0] = 0
         self._last_tip = d.site_xpos[self._tip_site].copy()
         self._last_person_t_s = float(d.time)
         return self.sensors()
@@ -235,14 +237,18 @@ class FeedingSim:
             if code:
                 self.weld_events.append(WeldEvent(float(self.data.time), kernels.WELD_EVENT_KINDS[int(code)], float(force)))
 
+    def noise_block(self, grow: bool = False) -> np.ndarray:
+        """The trial's standard-normal F/T noise (N, 6), one row per reading from `noise_pos` on,
+        drawn from `rng` NOISE_BLOCK_TICKS rows at a time (the same stream as 6 draws per reading);
+        `grow` draws the next block."""
+        if grow or self.noise_pos[0] >= len(self._noise):
+            self._noise = np.concatenate([self._noise, self.rng.standard_normal((NOISE_BLOCK_TICKS, 6))])
+        return self._noise
+
     def next_noise_row(self) -> np.ndarray:
-        """This tick's standard-normal F/T noise (6,), drawn from `rng` in blocks (the same stream
-        as one draw of 6 per tick)."""
-        if self._noise_next == len(self._noise):
-            self._noise = self.rng.standard_normal((NOISE_BLOCK_TICKS, 6))
-            self._noise_next = 0
-        row = self._noise[self._noise_next]
-        self._noise_next += 1
+        """This reading's standard-normal F/T noise (6,)."""
+        row = self.noise_block()[self.noise_pos[0]]
+        self.noise_pos[0] += 1
         return row
 
     # ---------------------------------------------------------------- person

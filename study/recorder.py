@@ -32,26 +32,50 @@ from study.log_schema import (STATE_FIELDS, TOPIC_EVENTS, TOPIC_FACE, TOPIC_OUTC
 BLOCK_TICKS = 100
 
 
+def _state_columns() -> dict[str, tuple[int, int]]:
+    out, start = {}, 0
+    for name, _, width, _ in STATE_FIELDS:
+        out[name], start = (start, start + width), start + width
+    return out
+
+
+STATE_COLUMNS = _state_columns()  # {field: (first, last + 1) column of a StateBuffer row}
+STATE_ROW_WIDTH = max(stop for _, stop in STATE_COLUMNS.values())
+_DTYPES = {"double": np.float64, "float": np.float32, "uint32": np.uint32}
+
+
 class StateBuffer:
-    """Per-tick arrays of the STATE_FIELDS, appended in the control loop without allocation."""
+    """The STATE_FIELDS of every tick, one float64 row per tick (`rows`, preallocated: the control
+    loop writes rows in place); `column` gives a field at the precision the log stores it."""
 
     def __init__(self, capacity: int = 40_000):
         self.n = 0
-        self._cols = {name: np.zeros((capacity, width), dtype=np.float64 if typ == "double" else np.float32)
-                      for name, typ, width, _ in STATE_FIELDS}
+        self.rows = np.zeros((capacity, STATE_ROW_WIDTH))
+        self._views = self._make_views()
+
+    def _make_views(self) -> dict[str, np.ndarray]:
+        return {name: self.rows[:, a:b] for name, (a, b) in STATE_COLUMNS.items()}
+
+    def reserve(self, n_rows: int) -> None:
+        """Make room for at least `n_rows` rows in all."""
+        if n_rows > len(self.rows):
+            grown = np.zeros((max(n_rows, 2 * len(self.rows)), STATE_ROW_WIDTH))
+            grown[: self.n] = self.rows[: self.n]
+            self.rows = grown
+            self._views = self._make_views()
 
     def next_row(self) -> tuple[dict[str, np.ndarray], int]:
         """(columns, index) of the next row: fill `columns[name][index]`, then call `commit`."""
-        if self.n == len(self._cols["t_s"]):
-            for k, v in self._cols.items():
-                self._cols[k] = np.concatenate([v, np.zeros_like(v)])
-        return self._cols, self.n
+        self.reserve(self.n + 1)
+        return self._views, self.n
 
     def commit(self) -> None:
         self.n += 1
 
     def column(self, name: str) -> np.ndarray:
-        return self._cols[name][: self.n]
+        """Field `name` (n, width) as the log stores it (double, float32 or uint32)."""
+        typ = next(t for f, t, _, _ in STATE_FIELDS if f == name)
+        return self._views[name][: self.n].astype(_DTYPES[typ])
 
 
 def _ts(t_s: float) -> Timestamp:

@@ -64,12 +64,21 @@ class SimRobot:
 
     def step(self, command: Command) -> RobotState:
         sensors = self.sim.step(command.tau_Nm, command.q_wrist_target_rad)
+        return self.observe(sensors, command.request_capture)
+
+    def observe(self, sensors: SimSensors, request: str | None) -> RobotState:
+        """The state after a step whose command asked for `request`: a capture asked for earlier is
+        taken now and delivered with it."""
         capture = self._capture(self._pending_capture, sensors) if self._pending_capture else None
         # A request for the kind being delivered now was sent before the controller could see it:
         # the driver coalesces it into this capture (one exposure per request, like a camera).
-        request = command.request_capture
         self._pending_capture = None if capture is not None and request == capture.kind else request
         return self._state(sensors, capture)
+
+    @property
+    def pending_capture(self) -> str | None:
+        """The capture the next state will deliver, if any."""
+        return self._pending_capture
 
     def capture(self, kind: str) -> Capture:
         """An exposure at the simulation's current state, outside the control loop (benchmarks,

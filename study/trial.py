@@ -24,9 +24,11 @@ from sim.face import TEXTURE_FILE, face_png_bytes
 from sim.world import FeedingSim, scene_xml
 from study.log_schema import SCHEMA_VERSION
 from study.recorder import StateBuffer, write_trial_mcap
+from study.closed_loop import run_closed_loop
 from study.robot_interface import SimRobot, perception_record
 
 PHASES = tuple(p.value for p in Phase)
+PHASE_INDEX = {p: i for i, p in enumerate(PHASES)}
 MAX_TRIAL_S = 60.0
 TF_EVERY_TICKS = 33  # ~30 Hz transforms for viewers
 TF_BODIES = ("link1", "link2", "link3", "link4", "link5", "link6", "link7", "hand", "mount", "fork", "head", "upper_lip", "jaw", "lower_lip", "food")
@@ -85,31 +87,19 @@ def run_trial(spec: TrialSpec, out: Path | None, *, confirm: Callable[[str], boo
     robot = SimRobot(sim, perception=perception)
     controller = FeedingController(method, params, chain, dt_s=sim.model.opt.timestep)
     food_offset = float(rng.normal(0.0, FOOD_OFFSET_STD_M))
-    state = robot.reset(chain.q_nominal_rad, controller.wrist_scan, food_offset)
-    controller.start(state)
+    controller.start(robot.reset(chain.q_nominal_rad, controller.wrist_scan, food_offset))
 
-    buf = StateBuffer()
+    buf = StateBuffer(capacity=int(MAX_TRIAL_S / sim.model.opt.timestep) + 2)
     body_ids = {name: sim.model.body(name).id for name in TF_BODIES}
     body_poses = []
-    phase_index = {p: i for i, p in enumerate(PHASES)}
-    confirmed: dict[str, bool] = {}
-    tick = 0
-    while not controller.phase.terminal and state.t_s < MAX_TRIAL_S:
-        pending = controller.awaiting_confirmation
-        if pending is not None:
-            if pending not in confirmed:
-                confirmed[pending] = confirm(pending)
-                if not confirmed[pending]:
-                    controller.abort(f"proctor declined the {pending}", state.t_s)
-                    break
-            state.confirmed = confirmed[pending]
-        command = controller.step(state)
-        _record(buf, state, command, controller, sim, phase_index)
-        if tick % TF_EVERY_TICKS == 0:
-            d = sim.data
-            body_poses.append((state.t_s, {n: (d.xpos[i].copy(), d.xquat[i].copy()) for n, i in body_ids.items()}))
-        state = robot.step(command)
-        tick += 1
+    d = sim.data
+
+    def log_transforms(t_s: float) -> None:
+        body_poses.append((t_s, {n: (d.xpos[i].copy(), d.xquat[i].copy()) for n, i in body_ids.items()}))
+
+    run_closed_loop(sim, robot, controller, buf, confirm=confirm, max_t_s=MAX_TRIAL_S, phase_index=PHASE_INDEX,
+                    every_ticks=TF_EVERY_TICKS, on_tick=log_transforms)
+    state_t_s = float(d.time)
 
     arrival = _tip_in_mouth_at_arrival(buf, controller)
     outcome = judge_outcome(
@@ -139,17 +129,17 @@ def run_trial(spec: TrialSpec, out: Path | None, *, confirm: Callable[[str], boo
                 "perception": perception,
                 **({"head_track": head_track.record()} if head_track is not None else {}),
             },
-            "bitelab.outcome": {**dataclasses.asdict(outcome), "duration_s": state.t_s, "experience": experience_json},
+            "bitelab.outcome": {**dataclasses.asdict(outcome), "duration_s": state_t_s, "experience": experience_json},
         }
         plans = [(t0, tr.p_world_m[::20], tr.quat_wxyz[::20]) for t0, tr in zip(controller.plan_times, controller.planned)]
         write_trial_mcap(Path(out), metadata=metadata, state=buf, body_poses=body_poses, plans=plans,
                          events=[(e.t_s, e.kind, e.detail) for e in events],
-                         outcome={**dataclasses.asdict(outcome), "duration_s": state.t_s, "experience": experience_json},
+                         outcome={**dataclasses.asdict(outcome), "duration_s": state_t_s, "experience": experience_json},
                          scene_xml=scene_xml(food),
                          attachments={TEXTURE_FILE: face_png_bytes(),
                                       **({"head_track.csv": head_track.to_csv().encode()} if head_track is not None else {})},
                          perception=perception_records)
-    return TrialResult(spec, outcome, tuple(events), state.t_s, Path(out) if out else None, experience)
+    return TrialResult(spec, outcome, tuple(events), state_t_s, Path(out) if out else None, experience)
 
 
 def _tip_in_mouth_at_arrival(buf: StateBuffer, controller: FeedingController) -> np.ndarray | None:
@@ -206,31 +196,3 @@ def _experience(buf: StateBuffer, body_poses, controller: FeedingController, sim
         p_mouth_rest_m=sim.p_world_mouth_rest, contacts=sim.contacts, arm_points_m=arm,
         arrival_t_s=arrival, bite_t_s=bite, pull_off_force_N=sim.pull_off_force_N,
         success=outcome.outcome == "success")
-
-
-def _record(buf: StateBuffer, state, command, controller: FeedingController, sim: FeedingSim, phase_index) -> None:
-    c, i = buf.next_row()
-    c["t_s"][i] = state.t_s
-    c["phase"][i] = phase_index[controller.phase.value]
-    c["q_rad"][i] = state.q_rad
-    c["dq_rad_s"][i] = state.dq_rad_s
-    c["q_wrist_rad"][i] = state.q_wrist_rad
-    c["q_wrist_target_rad"][i] = command.q_wrist_target_rad
-    c["tau_Nm"][i] = command.tau_Nm
-    c["p_fork_m"][i] = state.T_world_fork[:3, 3]
-    c["quat_fork_wxyz"][i] = sim.quat_world_fork
-    c["p_fork_desired_m"][i] = controller.T_desired[:3, 3]
-    c["quat_fork_desired_wxyz"][i] = controller.quat_desired_wxyz
-    c["wrench_ext_world"][i] = controller.wrench_ext_world
-    c["ft_raw"][i] = state.wrench_ft_sensor
-    c["kP"][i] = controller.kP[:3]
-    c["kI_Hz"][i] = controller.kI[:3]
-    d = sim.data
-    c["p_mouth_m"][i] = d.site_xpos[sim._mouth_site]
-    c["quat_mouth_wxyz"][i] = d.xquat[sim._head_body]
-    c["jaw_rad"][i] = sim.jaw_angle_rad
-    c["p_food_m"][i] = d.xpos[sim._food_body]
-    c["quat_food_wxyz"][i] = d.xquat[sim._food_body]
-    c["food_on_fork"][i] = sim.food_on_fork
-    c["food_in_teeth"][i] = sim.food_in_teeth
-    buf.commit()

@@ -1,0 +1,212 @@
+"""The trial's 1 kHz loop: the robot's side of a tick in one compiled call, the phase machine,
+perception and the person in Python only when they have something to do.
+
+Each tick, after `mj_step`: `robot_tick` (numba) checks the food's welds, reads the sensors, runs
+the controller between phase-machine turns (controller.compiled.control_step), writes `ctrl` and
+the tick's row of the log. It hands the tick to Python instead (`WAKE`) when the phase machine
+must run: its wake time (FeedingController.next_wake_s), a capture in flight, a confirmation, the
+e-stop or a force past the safety limit. Then `FeedingController.step` (the plain-Python
+controller) decides and `apply_command` writes its command and the row. The person decides every
+`FeedingSim.person_every_ticks` ticks. The result is the same as calling `controller.step` and
+`robot.step` every tick (tests/test_closed_loop.py holds the two to each other).
+"""
+
+from __future__ import annotations
+
+import os
+from pathlib import Path
+from typing import Callable
+
+import mujoco
+import numpy as np
+from numba import njit
+
+import controller.compiled as control_kernels
+import sim.kernels as sim_kernels
+import study.recorder as recorder
+from controller.compiled import WAKE, control_step
+from controller.feeding_controller import NULL_SPACE_REFRESH_TICKS, FeedingController
+from controller.types import Phase
+from sim.kernels import INDEX_LAYOUT, SIM_LAYOUT, actuate, check_welds, read_sensors
+from sim.world import FeedingSim
+from study.recorder import STATE_COLUMNS, StateBuffer
+from study.robot_interface import SimRobot
+
+
+def _refresh_cache_stamp(dependencies) -> None:
+    """numba's on-disk cache is keyed on this file alone, not on the kernels it calls from other
+    modules: mark this file as changed when one of them is newer, so a stale kernel is recompiled."""
+    here = Path(__file__)
+    try:
+        newest = max(Path(m.__file__).stat().st_mtime for m in dependencies)
+        if newest > here.stat().st_mtime:
+            os.utime(here)
+    except OSError:  # a read-only install: its files do not change either
+        pass
+
+
+_refresh_cache_stamp((control_kernels, sim_kernels, recorder))
+
+JIT = dict(cache=True, nogil=True)
+WELD_EVENT = 2  # robot_tick's return bit: check_welds left an event in the sim's arrays
+NOISE_LOW = 4  # ... the pre-drawn F/T noise is about to run out
+
+_Q, _DQ, _QW = SIM_LAYOUT["q_arm_rad"][0], SIM_LAYOUT["dq_arm_rad_s"][0], SIM_LAYOUT["q_wrist_rad"][0]
+_T, _J, _V = SIM_LAYOUT["T_world_fork"][0], SIM_LAYOUT["J_world_fork_arm"][0], SIM_LAYOUT["v_world_fork"][0]
+_FT, _RFT, _QUAT = SIM_LAYOUT["ft_reading"][0], SIM_LAYOUT["R_world_ft"][0], SIM_LAYOUT["quat_world_fork"][0]
+_BROKEN, _WELD = SIM_LAYOUT["food_broken"][0], SIM_LAYOUT["weld_events"][0]
+_I_EQF, _I_EQJ = INDEX_LAYOUT["eq_fork_food"][0], INDEX_LAYOUT["eq_jaw_food"][0]
+_C = {name: start for name, (start, _) in STATE_COLUMNS.items()}
+_TD = control_kernels.CONTROL_LAYOUT["T_desired"][0]
+_QD = control_kernels.CONTROL_LAYOUT["quat_desired_wxyz"][0]
+_WEXT = control_kernels.CONTROL_LAYOUT["wrench_ext_world"][0]
+_KP, _KI = control_kernels.CONTROL_LAYOUT["kP"][0], control_kernels.CONTROL_LAYOUT["kI"][0]
+_TAU, _QWT = control_kernels.CONTROL_LAYOUT["tau_Nm"][0], control_kernels.CONTROL_LAYOUT["q_wrist_target"][0]
+# record_index: the ground truth a row logs
+R_MOUTH_SITE, R_HEAD_BODY, R_FOOD_BODY, R_JAW_QADR = range(4)
+_C_T, _C_PHASE, _C_Q, _C_DQ, _C_QW, _C_QWT = _C["t_s"], _C["phase"], _C["q_rad"], _C["dq_rad_s"], _C["q_wrist_rad"], _C["q_wrist_target_rad"]
+_C_TAU, _C_PF, _C_QF, _C_PFD, _C_QFD = _C["tau_Nm"], _C["p_fork_m"], _C["quat_fork_wxyz"], _C["p_fork_desired_m"], _C["quat_fork_desired_wxyz"]
+_C_WEXT, _C_FT, _C_KP, _C_KI = _C["wrench_ext_world"], _C["ft_raw"], _C["kP"], _C["kI_Hz"]
+_C_PM, _C_QM, _C_JAW, _C_PFOOD, _C_QFOOD = _C["p_mouth_m"], _C["quat_mouth_wxyz"], _C["jaw_rad"], _C["p_food_m"], _C["quat_food_wxyz"]
+_C_ON_FORK, _C_IN_TEETH = _C["food_on_fork"], _C["food_in_teeth"]
+
+
+@njit(**JIT)
+def record_row(row, t_s, phase, tau_Nm, q_wrist_target, sim_arrays, sim_index, ctl, site_xpos, xpos, xquat, qpos,
+               eq_active, record_index) -> None:
+    """One tick of the log (STATE_FIELDS) into `row`, as full-precision float64."""
+    row[_C_T] = t_s
+    row[_C_PHASE] = phase
+    for i in range(7):
+        row[_C_Q + i] = sim_arrays[_Q + i]
+        row[_C_DQ + i] = sim_arrays[_DQ + i]
+        row[_C_TAU + i] = tau_Nm[i]
+    for i in range(2):
+        row[_C_QW + i] = sim_arrays[_QW + i]
+        row[_C_QWT + i] = q_wrist_target[i]
+    mouth, head, food = record_index[R_MOUTH_SITE], record_index[R_HEAD_BODY], record_index[R_FOOD_BODY]
+    for i in range(3):
+        row[_C_PF + i] = sim_arrays[_T + 4 * i + 3]
+        row[_C_PFD + i] = ctl[_TD + 4 * i + 3]
+        row[_C_KP + i] = ctl[_KP + i]
+        row[_C_KI + i] = ctl[_KI + i]
+        row[_C_PM + i] = site_xpos[mouth, i]
+        row[_C_PFOOD + i] = xpos[food, i]
+    for i in range(4):
+        row[_C_QF + i] = sim_arrays[_QUAT + i]
+        row[_C_QFD + i] = ctl[_QD + i]
+        row[_C_QM + i] = xquat[head, i]
+        row[_C_QFOOD + i] = xquat[food, i]
+    for i in range(6):
+        row[_C_WEXT + i] = ctl[_WEXT + i]
+        row[_C_FT + i] = sim_arrays[_FT + i]
+    row[_C_JAW] = qpos[record_index[R_JAW_QADR]]
+    row[_C_ON_FORK] = 1.0 if eq_active[sim_index[_I_EQF]] and sim_arrays[_BROKEN] == 0.0 else 0.0
+    row[_C_IN_TEETH] = 1.0 if eq_active[sim_index[_I_EQJ]] else 0.0
+
+
+@njit(**JIT)
+def robot_tick(t_s, force_wake, after_step, qpos, qvel, site_xpos, site_xmat, xanchor, xaxis, xpos, xmat, xquat,
+               sensordata, ctrl, eq_active, efc_force, sim_index, sim_arrays, noise, noise_pos, ctl, traj, row, phase,
+               record_index) -> int:
+    """The robot's side of one tick after a physics step (see the module docstring). Returns a
+    bit set: WAKE (the phase machine must run; nothing was commanded or recorded), WELD_EVENT, NOISE_LOW."""
+    status = 0
+    if after_step:
+        check_welds(efc_force, eq_active, xmat, sim_index, sim_arrays, t_s)
+        if sim_arrays[_WELD] != 0.0 or sim_arrays[_WELD + 2] != 0.0:
+            status |= WELD_EVENT
+    k = noise_pos[0]
+    read_sensors(qpos, qvel, site_xpos, site_xmat, xanchor, xaxis, sensordata, sim_index, noise[k], sim_arrays)
+    noise_pos[0] = k + 1
+    if k + 2 >= noise.shape[0]:
+        status |= NOISE_LOW
+    if force_wake:
+        control_kernels.external_wrench_world(
+            sim_arrays[_FT:_FT + 6], ctl[control_kernels._BIAS[0]:control_kernels._BIAS[1]],
+            sim_arrays[_RFT:_RFT + 9].reshape((3, 3)), ctl[control_kernels._SC[0] + control_kernels.S_MASS],
+            ctl[_WEXT:_WEXT + 6])
+        return status | WAKE
+    if control_step(ctl, t_s, sim_arrays[_Q:_Q + 7], sim_arrays[_DQ:_DQ + 7], sim_arrays[_T:_T + 16].reshape((4, 4)),
+                    sim_arrays[_J:_J + 42].reshape((6, 7)), sim_arrays[_V:_V + 6], sim_arrays[_FT:_FT + 6],
+                    sim_arrays[_RFT:_RFT + 9].reshape((3, 3)), traj, NULL_SPACE_REFRESH_TICKS) == WAKE:
+        return status | WAKE
+    tau, q_wrist_target = ctl[_TAU:_TAU + 7], ctl[_QWT:_QWT + 2]
+    actuate(tau, q_wrist_target, sim_index, ctrl, sim_arrays)
+    record_row(row, t_s, phase, tau, q_wrist_target, sim_arrays, sim_index, ctl, site_xpos, xpos, xquat, qpos,
+               eq_active, record_index)
+    return status
+
+
+@njit(**JIT)
+def apply_command(t_s, tau_Nm, q_wrist_target, ctrl, sim_index, sim_arrays, ctl, row, phase, site_xpos, xpos, xquat,
+                  qpos, eq_active, record_index) -> None:
+    """A command the Python controller decided (a WAKE tick): actuate and record the tick."""
+    actuate(tau_Nm, q_wrist_target, sim_index, ctrl, sim_arrays)
+    record_row(row, t_s, phase, tau_Nm, q_wrist_target, sim_arrays, sim_index, ctl, site_xpos, xpos, xquat, qpos,
+               eq_active, record_index)
+
+
+def run_closed_loop(sim: FeedingSim, robot: SimRobot, controller: FeedingController, buf: StateBuffer, *,
+                    confirm: Callable[[str], bool], max_t_s: float, phase_index: dict[str, int],
+                    every_ticks: int, on_tick: Callable[[float], None]) -> None:
+    """Run the trial from the robot's reset state until the controller ends it (or max_t_s):
+    `confirm(kind)` answers the proctor's confirmations, `on_tick(t_s)` runs every `every_ticks`
+    ticks before the step (transforms for viewers)."""
+    m, d = sim.model, sim.data
+    views = (d.qpos, d.qvel, d.site_xpos, d.site_xmat, d.xanchor, d.xaxis, d.xpos, d.xmat, d.xquat, d.sensordata)
+    qpos, _, site_xpos, _, _, _, xpos, _, xquat, _ = views
+    ctrl, eq_active = d.ctrl, d.eq_active
+    index, arrays, ctl = sim.index, sim.arrays, controller.arrays.buffer
+    record_index = np.array([sim._mouth_site, sim._head_body, sim._food_body, sim._jaw_qadr], dtype=np.int64)
+    before_physics = sim.before_physics  # the person's turn, at the person's rate
+    confirmed: dict[str, bool] = {}
+    n_plans, traj = -1, controller.trajectory_packed
+    last_request: str | None = None
+    after_step = False
+    tick = 0
+    while True:
+        t = d.time
+        noise, noise_pos = sim.noise_block(), sim.noise_pos
+        if after_step and (controller.phase.terminal or t >= max_t_s):  # the last command has been stepped
+            if robot_tick(t, True, True, *views, ctrl, eq_active, d.efc_force, index, arrays, noise, noise_pos, ctl,
+                          traj, buf.rows[0], 0, record_index) & WELD_EVENT:
+                sim.record_weld_events()
+            return
+        force = last_request is not None or robot.pending_capture is not None or robot.estop
+        buf.reserve(buf.n + 1)
+        row = buf.rows[buf.n]
+        status = robot_tick(t, force, after_step, *views, ctrl, eq_active, d.efc_force, index, arrays, noise, noise_pos,
+                            ctl, traj, row, phase_index[controller.phase.value], record_index)
+        if status & WELD_EVENT:
+            sim.record_weld_events()
+        if status & NOISE_LOW:
+            sim.noise_block(grow=True)
+        if status & WAKE:
+            state = robot.observe(sim.current_sensors(), last_request)
+            pending = controller.awaiting_confirmation
+            if pending is not None:
+                if pending not in confirmed:
+                    confirmed[pending] = confirm(pending)
+                    if not confirmed[pending]:
+                        controller.abort(f"proctor declined the {pending}", t)
+                        return
+                state.confirmed = confirmed[pending]
+            command = controller.step(state)
+            apply_command(t, np.asarray(command.tau_Nm, dtype=float), np.asarray(command.q_wrist_target_rad, dtype=float),
+                          ctrl, index, arrays, ctl, row, phase_index[controller.phase.value], site_xpos, xpos, xquat,
+                          qpos, eq_active, record_index)
+            last_request = command.request_capture
+            if len(controller.planned) != n_plans:
+                n_plans, traj = len(controller.planned), controller.trajectory_packed
+        else:
+            last_request = None
+        buf.commit()
+        if tick % every_ticks == 0:
+            on_tick(t)
+        before_physics()
+        mujoco.mj_step(m, d)
+        if d.ncon:
+            sim.contacts.update(m, d)
+        after_step = True
+        tick += 1
