@@ -4,7 +4,7 @@ VENV := .venv
 BIN := $(VENV)/bin
 export MUJOCO_GL ?= egl
 
-.PHONY: setup demo test bench clean
+.PHONY: setup demo test test-fast bench clean
 
 $(BIN)/bitelab: pyproject.toml
 	$(PYTHON) -m venv $(VENV)
@@ -21,11 +21,17 @@ demo: setup
 	else $(BIN)/bitelab study run --out runs/demo --protocol data/study_demo.toml --yes --jobs 2; fi
 	$(BIN)/bitelab analyze runs/demo --out runs/demo-report
 
+# Everything (what CI runs), in parallel on all cores; `test-fast` leaves out the tests marked slow
+# (full trials, studies, subprocesses): the inner loop, under a minute.
 test: setup
-	$(BIN)/python -m pytest -q
+	$(BIN)/python -m pytest -q -n auto
+
+test-fast: setup
+	$(BIN)/python -m pytest -q -n auto -m "not slow"
 
 bench: setup
-	$(BIN)/python benchmarks/trial_speed.py
+	$(BIN)/python benchmarks/trial_speed.py --perception ground_truth
+	$(BIN)/python benchmarks/trial_speed.py --perception camera
 
 clean:
 	rm -rf $(VENV) runs build *.egg-info

@@ -112,15 +112,15 @@ def robot_tick(t_s, force_wake, after_step, qpos, qvel, site_xpos, site_xmat, xa
     """The robot's side of one tick after a physics step (see the module docstring). Returns a
     bit set: WAKE (the phase machine must run; nothing was commanded or recorded), WELD_EVENT, NOISE_LOW."""
     status = 0
-    if after_step:
+    if after_step:  # (before the first step, the readings are those of the reset)
         check_welds(efc_force, eq_active, xmat, sim_index, sim_arrays, t_s)
         if sim_arrays[_WELD] != 0.0 or sim_arrays[_WELD + 2] != 0.0:
             status |= WELD_EVENT
-    k = noise_pos[0]
-    read_sensors(qpos, qvel, site_xpos, site_xmat, xanchor, xaxis, sensordata, sim_index, noise[k], sim_arrays)
-    noise_pos[0] = k + 1
-    if k + 2 >= noise.shape[0]:
-        status |= NOISE_LOW
+        k = noise_pos[0]
+        read_sensors(qpos, qvel, site_xpos, site_xmat, xanchor, xaxis, sensordata, sim_index, noise[k], sim_arrays)
+        noise_pos[0] = k + 1
+        if k + 2 >= noise.shape[0]:
+            status |= NOISE_LOW
     if force_wake:
         control_kernels.external_wrench_world(
             sim_arrays[_FT:_FT + 6], ctl[control_kernels._BIAS[0]:control_kernels._BIAS[1]],

@@ -21,3 +21,40 @@ food_categories = ["safety", "comfort", "overall"]
 final_categories = ["overall"]
 head_movement = true
 """
+
+
+# ---------------------------------------------------------------- shared trials (built once per test process)
+import numpy as np  # noqa: E402
+import pytest  # noqa: E402
+
+PUSH_WORLD_N = np.array([0.6, 0.0, 0.0])  # a push on the fork while the recorded states replay
+
+
+@pytest.fixture(scope="session")
+def gt_states():
+    """RobotStates of the first 3 s of a ground-truth trial (Ours, strawberry, seed 0) run with the
+    plain-Python controller and robot (`robot.step(controller.step(state))` every tick), with a
+    0.6 N push added to the F/T readings from 1.5 s to 2.5 s (the states are replayed open loop)."""
+    from controller.config import load_controller_params, load_methods
+    from controller.feeding_controller import FeedingController
+    from controller.kinematics import load_fork_chain
+    from sim.food import load_foods
+    from sim.person import PersonParams
+    from sim.world import FeedingSim
+    from study.robot_interface import SimRobot
+
+    chain = load_fork_chain()
+    rng = np.random.default_rng(0)
+    sim = FeedingSim(load_foods()["strawberry"], PersonParams.draw(np.random.default_rng(0)), rng)
+    robot = SimRobot(sim, perception="ground_truth")
+    controller = FeedingController(load_methods()["ours"], load_controller_params(), chain)
+    state = robot.reset(chain.q_nominal_rad, controller.wrist_scan, 0.0)
+    controller.start(state)
+    states = [state]
+    for _ in range(3000):
+        state.confirmed = True
+        state = robot.step(controller.step(state))
+        if 1.5 <= state.t_s < 2.5:
+            state.wrench_ft_sensor = state.wrench_ft_sensor + np.r_[state.R_world_ft.T @ PUSH_WORLD_N, np.zeros(3)]
+        states.append(state)
+    return states

@@ -51,7 +51,7 @@ def test_reactivity_projector_and_wrench_estimate_match_the_reference(seed):
     integral = np.zeros(6)
     kP, kI = np.r_[rng.uniform(0, 10, 3), 0, 0, 0], np.r_[rng.uniform(0, 30, 3), 0, 0, 0]
     for _ in range(300):  # long enough to hit the clamp
-        f = rng.normal(0, 1.0, 6)
+        f = rng.normal(0.5, 1.0, 6)  # a mean push winds the integral up to its clamp
         out = np.empty(6)
         compiled.reactivity_update(f, kP, kI, integral, 0.001, 0.05, 0.1, out)
         np.testing.assert_allclose(out, reference.update(f, kP, kI, 0.001), atol=TOL)

@@ -118,6 +118,7 @@ def test_arc_has_the_papers_radius_and_centre_below_the_point_in_front_of_the_mo
     assert (g.target_m - mouth) @ Z_MOUTH == pytest.approx(-0.018)
 
 
+@pytest.mark.slow
 def test_no_bite_times_out_then_exits():
     never_bites = dataclasses.replace(PersonParams.draw(np.random.default_rng(0)), bite_latency_s=100.0)
     result = run_trial(TrialSpec("ours", "strawberry", 0), None, person=never_bites)
@@ -133,6 +134,7 @@ def test_no_bite_times_out_then_exits():
 
 
 @pytest.mark.parametrize("method_name, delay_s", [("ours", 0.0), ("human_oracle", METHODS["human_oracle"].exit_delay_s)])
+@pytest.mark.slow
 def test_exit_starts_after_the_feeders_reaction_to_the_bite(method_name, delay_s):
     result = run_trial(TrialSpec(method_name, "strawberry", 0), None, perception="ground_truth")
     bite = next(e.t_s for e in result.events if e.kind == "bite_detected")

@@ -88,6 +88,7 @@ def _entities(rrd: Path) -> str:
 
 
 @needs_rerun
+@pytest.mark.slow
 def test_inspect_save_writes_an_rrd_that_rerun_verifies(trial_file, tmp_path):
     out = tmp_path / "views" / "trial.rrd"
     result = CliRunner().invoke(app, ["inspect", str(trial_file), "--save", str(out)])
@@ -106,6 +107,7 @@ def test_inspect_save_writes_an_rrd_that_rerun_verifies(trial_file, tmp_path):
 
 
 @needs_rerun
+@pytest.mark.slow
 def test_inspect_works_without_the_perception_channels(trial_file, tmp_path):
     bare = tmp_path / "bare.mcap"
     rewrite(trial_file, bare, drop=PERCEPTION_TOPICS)
@@ -115,6 +117,7 @@ def test_inspect_works_without_the_perception_channels(trial_file, tmp_path):
     assert " - /force/mouth " in _entities(tmp_path / "bare.rrd")
 
 
+@pytest.mark.slow
 def test_force_plot_is_in_the_mouth_frame(trial_file):
     from study.inspect_rerun import force_in_mouth_frame
 
@@ -131,12 +134,14 @@ def test_force_plot_is_in_the_mouth_frame(trial_file):
 # ------------------------------------------------------------------------------------------- replay
 
 
+@pytest.mark.slow
 def test_replay_of_a_recorded_trial_is_identical(trial_file):
     result = CliRunner().invoke(app, ["replay", str(trial_file)])
     assert result.exit_code == 0, result.output
     assert "identical" in result.output and "DIVERGES" not in result.output
 
 
+@pytest.mark.slow
 def test_counterfactual_keeps_the_persons_recorded_inputs(trial_file, tmp_path):
     new = tmp_path / "less_reactive.mcap"
     result = CliRunner().invoke(app, ["replay", str(trial_file), "--method", "less_reactive", "--out", str(new)],
@@ -184,6 +189,7 @@ def test_first_divergence_names_the_tick_and_the_field():
     assert (d.tick, d.field) == (20, "length") and "different lengths" in d.describe()
 
 
+@pytest.mark.slow
 def test_replay_reports_where_a_run_diverges_with_exit_code_1(trial_file, tmp_path, monkeypatch):
     """A recorded file whose state was altered at one tick: replay (here the original file stands in
     for the re-simulation) names that tick and field and exits with 1."""
@@ -199,6 +205,7 @@ def test_replay_reports_where_a_run_diverges_with_exit_code_1(trial_file, tmp_pa
     assert "DIVERGES" in result.output and "tick 5000" in result.output and "p_fork_m[1]" in result.output
 
 
+@pytest.mark.slow
 def test_replay_rejects_an_unknown_method_and_an_existing_output(trial_file, tmp_path):
     result = CliRunner().invoke(app, ["replay", str(trial_file), "--method", "spoon"], env={"COLUMNS": "200"})
     assert result.exit_code == 2 and "'spoon'" in result.output and "less_reactive" in result.output
@@ -219,6 +226,7 @@ def _free_port() -> int:
 
 
 @needs_rerun
+@pytest.mark.slow
 def test_live_viewer_streams_each_trial_to_a_running_viewer(trial_file, tmp_path):
     port = _free_port()
     # Its own process group: the `rerun` entry point starts the viewer binary as a child, and both must end.

@@ -107,6 +107,7 @@ def test_write_then_read_gives_back_the_same_arrays(tmp_path):
 # ------------------------------------------------------------------------------------------- a real trial
 
 
+@pytest.mark.slow
 def test_every_channel_decodes_with_its_schema(trial_file):
     counts: dict[str, int] = {}
     with open(trial_file, "rb") as f:
@@ -123,6 +124,7 @@ def test_every_channel_decodes_with_its_schema(trial_file):
     assert {"/camera/wrist/image", "/scan/points", "/face/detection"} <= topics  # camera perception
 
 
+@pytest.mark.slow
 def test_the_doc_describes_every_channel_record_and_attachment(trial_file):
     doc = DOC.read_text()
     info = read_trial_info(trial_file)
@@ -137,6 +139,7 @@ def test_the_doc_describes_every_channel_record_and_attachment(trial_file):
         assert name in doc, f"attachment {name} is not in {DOC.name}"
 
 
+@pytest.mark.slow
 def test_the_trial_record_holds_configuration_and_outcome(trial_file):
     info = read_trial_info(trial_file)
     assert info.spec == {"method": "ours", "food": "strawberry", "seed": 0, "participant_seed": None}
@@ -148,6 +151,7 @@ def test_the_trial_record_holds_configuration_and_outcome(trial_file):
     assert "scene.xml" in info.attachment_names
 
 
+@pytest.mark.slow
 def test_read_trial_gives_the_series_of_the_trial(trial_file):
     log = read_trial(trial_file)
     assert log.n_ticks == pytest.approx(log.duration_s / 1e-3, abs=2)
@@ -165,6 +169,7 @@ def test_read_trial_gives_the_series_of_the_trial(trial_file):
 
 
 @pytest.mark.skipif(RERUN is None, reason="the rerun CLI is not installed")
+@pytest.mark.slow
 def test_rerun_decodes_transforms_and_images_on_its_own(trial_file, tmp_path):
     """`rerun TRIAL.mcap` with no help from bitelab: its MCAP importer turns /tf into transforms and
     the camera channels into images (checked through `rerun mcap convert`, the same importer)."""
@@ -234,6 +239,7 @@ def trial_bytes(trial_file) -> bytes:
 
 
 @pytest.mark.parametrize("kind", sorted(BAD_FILES))
+@pytest.mark.slow
 def test_a_bad_file_gives_a_clear_error_naming_it(tmp_path, trial_bytes, kind):
     make, says = BAD_FILES[kind]
     path = tmp_path / f"{kind}.mcap"
@@ -247,6 +253,7 @@ def test_a_bad_file_gives_a_clear_error_naming_it(tmp_path, trial_bytes, kind):
 
 @pytest.mark.parametrize("kind", ["truncated_half", "corrupt_chunk", "corrupt_attachment", "not_mcap", "missing"])
 @pytest.mark.parametrize("command", ["inspect", "replay"])
+@pytest.mark.slow
 def test_cli_names_a_bad_file_with_code_2_and_no_traceback(tmp_path, trial_bytes, kind, command):
     make, says = BAD_FILES[kind]
     path = tmp_path / f"{kind}.mcap"

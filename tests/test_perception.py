@@ -198,6 +198,7 @@ def test_no_opengl_gives_an_error_naming_mujoco_gl(monkeypatch):
         cameras.CameraRig(m).capture(cameras.D405, mujoco.MjData(m), None)
 
 
+@pytest.mark.slow
 def test_no_display_without_egl_gives_an_error_naming_mujoco_gl():
     """A real process with an OpenGL backend that cannot start (glfw without a display)."""
     code = ("import mujoco, numpy as np\n"
@@ -333,6 +334,7 @@ def test_camera_driver_refuses_a_scene_without_the_face():
         check_scene_cameras(types.SimpleNamespace(model=spec.compile()), load_camera_calibration())
 
 
+@pytest.mark.slow
 def test_a_face_never_found_ends_the_trial_as_imprecise(monkeypatch):
     """The defined path: retries from the face pose, then the trial ends as Imprecise, with the reason."""
     from study import robot_interface

@@ -86,6 +86,7 @@ def bitten_and_pulled(kP_z: float, kI_z: float, food_name: str = "strawberry", p
     return (not sim.food_on_fork), travel, sim.pull_off_force_N, ctl.phase
 
 
+@pytest.mark.slow
 def test_stiff_exit_axis_leaves_the_food_in_the_mouth_a_reactive_one_follows_the_head():
     off_stiff, travel_stiff, pull_stiff, phase_stiff = bitten_and_pulled(kP_z=2.0, kI_z=1.0)
     off_soft, travel_soft, pull_soft, phase_soft = bitten_and_pulled(kP_z=10.0, kI_z=30.0)
@@ -95,6 +96,7 @@ def test_stiff_exit_axis_leaves_the_food_in_the_mouth_a_reactive_one_follows_the
     assert pull_stiff > pull_soft
 
 
+@pytest.mark.slow
 def test_rigid_food_needs_a_harder_pull_than_robust_food():
     # The largest pull on the tines while the teeth held the food (whether it came off, or the pull
     # reached the 3 N software stop first, as a hard carrot can).
@@ -188,6 +190,7 @@ def test_fragile_food_breaks_past_its_threshold(force_N, breaks):
     assert any(w.kind == "food_broke" for w in sim.weld_events) == breaks
 
 
+@pytest.mark.slow
 def test_fixed_pose_needs_more_head_movement_than_in_mouth_transfer():
     fixed = run_trial(TrialSpec("fixed_pose", "strawberry", 0), None, perception="ground_truth")
     ours = run_trial(TrialSpec("ours", "strawberry", 0), None, perception="ground_truth")
@@ -222,6 +225,7 @@ def test_trust_rises_with_smooth_success_and_falls_with_failure_and_force():
     assert update_trust(p, 0.7, forceful) < 0.7
 
 
+@pytest.mark.slow
 def test_low_trust_makes_people_retract_early():
     low, high = 0, 0
     for seed in range(6):
@@ -234,6 +238,7 @@ def test_low_trust_makes_people_retract_early():
     assert low >= 4 and high == 0
 
 
+@pytest.mark.slow
 def test_an_external_head_track_drives_the_head(tmp_path):
     from sim.head_track import HeadTrack
     from study.log_reader import read_trial

@@ -25,6 +25,7 @@ def tiny_study(tmp_path_factory) -> Path:
     return out
 
 
+@pytest.mark.slow
 def test_report_from_logs_alone(tiny_study, tmp_path):
     report = tmp_path / "report"
     result = CliRunner().invoke(app, ["analyze", str(tiny_study), "--out", str(report)], env={"COLUMNS": "200"})
@@ -39,6 +40,7 @@ def test_report_from_logs_alone(tiny_study, tmp_path):
     assert (report / "tables").is_dir() and any((report / "figures").glob("*.png"))
 
 
+@pytest.mark.slow
 def test_corrupt_and_orphan_files_are_named_and_left_out(tiny_study, tmp_path):
     study = tmp_path / "copy"
     shutil.copytree(tiny_study, study)

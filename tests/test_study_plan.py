@@ -270,6 +270,7 @@ def test_parse_rating_and_yes_no():
 
 
 # ---------------------------------------------------------------------------- the CLI
+@pytest.mark.slow
 def test_study_plan_prints_the_plan_and_writes_nothing(tmp_path, monkeypatch):
     monkeypatch.chdir(tmp_path)
     runner = CliRunner()

@@ -54,6 +54,7 @@ def straight(tmp_path_factory):
     return out
 
 
+@pytest.mark.slow
 def test_a_straight_run_records_every_trial_and_answer(straight):
     study = open_study(straight)
     assert (straight / STUDY_FILE).exists()
@@ -78,6 +79,7 @@ def test_a_straight_run_records_every_trial_and_answer(straight):
         assert times == sorted(times) and times[0] == 0.0
 
 
+@pytest.mark.slow
 def test_a_killed_study_resumes_to_the_same_files_as_a_straight_run(straight, tmp_path):
     out = tmp_path / "study"
     cmd = [sys.executable, "-m", "study.cli", "study", "run", "--out", str(out), "--protocol",
@@ -118,6 +120,7 @@ def test_a_killed_study_resumes_to_the_same_files_as_a_straight_run(straight, tm
     assert files(out) == resumed
 
 
+@pytest.mark.slow
 def test_human_mode_through_scripted_input_with_invalid_answers_and_an_interrupt(straight, tmp_path):
     out = tmp_path / "human"
     create_study(out, load_protocol(tiny_protocol(tmp_path, participants=1)), SEED, mode="human")
@@ -177,6 +180,7 @@ def test_human_mode_through_scripted_input_with_invalid_answers_and_an_interrupt
     (["--participant-mode", "robot"], "robot"),
     (["--protocol", "missing.toml"], "missing.toml"),
 ])
+@pytest.mark.slow
 def test_run_rejects_bad_values_with_code_2_and_writes_nothing(tmp_path, monkeypatch, args, named):
     monkeypatch.chdir(tmp_path)
     out = tmp_path / "study"
@@ -192,6 +196,7 @@ def test_run_rejects_bad_values_with_code_2_and_writes_nothing(tmp_path, monkeyp
     (TINY_for(2).replace("repetitions = 1", "repetitions = 0"), "repetitions=0"),
     ("[study\n", "malformed TOML"),
 ])
+@pytest.mark.slow
 def test_run_rejects_a_bad_protocol_file(tmp_path, text, named):
     protocol = tmp_path / "bad.toml"
     protocol.write_text(text)
@@ -201,6 +206,7 @@ def test_run_rejects_a_bad_protocol_file(tmp_path, text, named):
     assert named in result.output and not out.exists()
 
 
+@pytest.mark.slow
 def test_run_refuses_a_folder_that_holds_a_study_or_anything_else(tmp_path):
     study = tmp_path / "study"
     create_study(study, load_protocol(tiny_protocol(tmp_path)), SEED)
@@ -236,6 +242,7 @@ def test_resume_rejects_what_is_not_a_study_or_not_its_participant(tmp_path):
     assert not (tmp_path / "P02").exists()
 
 
+@pytest.mark.slow
 def test_resume_refuses_records_or_trial_files_that_do_not_belong(straight, tmp_path):
     study = tmp_path / "study"
     create_study(study, load_protocol(tiny_protocol(tmp_path)), SEED)

@@ -187,6 +187,7 @@ def test_head_movement_table_hand_checked(frames):
     assert row(data, method="ours")["median"] == 5.0
 
 
+@pytest.mark.slow
 def test_write_tables_writes_every_table_in_three_formats(study, tmp_path):
     written = tables.write_tables(study, tmp_path)
     expected = {"success_rate", "rankings_overall", "rankings_by_property", "anova_one_way", "within_subject",
@@ -265,6 +266,7 @@ def trajectories():
 FAST = figures.FigureStyle(dpi=50)  # tests check files, not looks
 
 
+@pytest.mark.slow
 def test_write_figures_writes_png_and_pdf(study, tmp_path):
     written = figures.write_figures(study, tmp_path, trajectories(), style=FAST)
     assert set(written) == {"rankings_overall", "rankings_by_property", "rankings_per_food_overall", "success_rate",
@@ -274,6 +276,7 @@ def test_write_figures_writes_png_and_pdf(study, tmp_path):
         assert pdf.read_bytes()[:5] == b"%PDF-"
 
 
+@pytest.mark.slow
 def test_figure_variants_and_same_data_same_bytes(frames, tmp_path):
     trials, rankings, _ = frames
     builders = {  # the variants write_figures does not draw, and two cheap ones twice

@@ -12,6 +12,8 @@ from study.cli import app
 from study.log_schema import STATE_WIDTHS, TOPIC_OUTCOME, TOPIC_STATE, decoder_factories
 from study.trial import TrialSpec, run_trial
 
+pytestmark = pytest.mark.slow  # every test here runs full trials or studies
+
 FOODS = ["broccoli", "blueberry", "cherry_tomato", "strawberry", "carrot", "pineapple", "tofu", "cheesecake"]
 METHODS = ["ours", "less_reactive", "more_reactive", "fixed_pose"]
 # Every method once and every food once (11 trials): the full 4 x 8 grid is `bitelab demo`'s job.

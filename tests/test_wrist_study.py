@@ -85,6 +85,7 @@ def brute_force_comfort(chain, q, p_mouth, model: ComfortModel, samples=4000):
     return total
 
 
+@pytest.mark.slow
 def test_comfort_cost_matches_its_definition(chain, config, study):
     q = study.ik["with_wrist"].q_rad[:2]
     p_mouth = study.poses.p_world_mouth_m[:2]

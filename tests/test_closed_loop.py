@@ -1,0 +1,64 @@
+"""The compiled trial loop against the plain-Python one, and same bytes whatever ran before."""
+
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+
+from controller.config import load_controller_params, load_methods
+from controller.feeding_controller import FeedingController
+from controller.kinematics import load_fork_chain
+from sim.food import load_foods
+from sim.person import PersonParams
+from sim.world import FeedingSim
+from study.closed_loop import run_closed_loop
+from study.recorder import STATE_COLUMNS, StateBuffer
+from study.robot_interface import SimRobot
+from study.trial import PHASE_INDEX, TrialSpec, run_trial
+
+pytestmark = pytest.mark.slow  # every test here runs full trials or studies
+
+LOOP_S = 25.0  # a whole trial: scan, face, approach, entry, the bite, the exit
+
+
+def _world(method: str = "ours", food: str = "strawberry", seed: int = 0):
+    chain = load_fork_chain()
+    sim = FeedingSim(load_foods()[food], PersonParams.draw(np.random.default_rng(seed)), np.random.default_rng(seed))
+    robot = SimRobot(sim, perception="ground_truth")
+    controller = FeedingController(load_methods()[method], load_controller_params(), chain)
+    controller.start(robot.reset(chain.q_nominal_rad, controller.wrist_scan, 0.0))
+    return sim, robot, controller
+
+
+def test_the_compiled_loop_commands_what_the_python_loop_commands():
+    sim, robot, controller = _world()
+    buf = StateBuffer()
+    run_closed_loop(sim, robot, controller, buf, confirm=lambda _: True, max_t_s=LOOP_S, phase_index=PHASE_INDEX,
+                    every_ticks=1000, on_tick=lambda t: None)
+    sim_ref, robot_ref, ref = _world()
+    state = robot_ref.observe(sim_ref.current_sensors(), None)
+    taus, qs = [], []
+    while not ref.phase.terminal and state.t_s < LOOP_S:
+        state.confirmed = True
+        command = ref.step(state)
+        taus.append(command.tau_Nm)
+        state = robot_ref.step(command)
+        qs.append(state.q_rad)
+    a, b = STATE_COLUMNS["tau_Nm"]
+    assert buf.n == len(taus)
+    np.testing.assert_allclose(buf.rows[: buf.n, a:b], np.array(taus), atol=1e-9, rtol=0)
+    np.testing.assert_allclose(sim.view("q_arm_rad"), qs[-1], atol=1e-12, rtol=0)
+    assert [e.kind for e in controller.events] == [e.kind for e in ref.events]
+    assert [e.t_s for e in controller.events] == [e.t_s for e in ref.events]
+    assert controller.phase == ref.phase
+
+
+def test_a_trial_gives_the_same_bytes_alone_in_a_new_process_and_after_other_trials(tmp_path):
+    spec = TrialSpec("less_reactive", "cheesecake", 4)
+    run_trial(TrialSpec("more_reactive", "carrot", 1), tmp_path / "other.mcap", perception="ground_truth")
+    run_trial(spec, tmp_path / "after.mcap", perception="ground_truth")
+    code = ("import sys; from pathlib import Path; from study.trial import TrialSpec, run_trial; "
+            f"run_trial(TrialSpec{tuple(spec.__dict__.values())[:3]!r}, Path(sys.argv[1]), perception='ground_truth')")
+    subprocess.run([sys.executable, "-c", code, str(tmp_path / "alone.mcap")], check=True)
+    assert (tmp_path / "after.mcap").read_bytes() == (tmp_path / "alone.mcap").read_bytes()
