@@ -102,7 +102,11 @@ def so3_log_single(R: np.ndarray, out: np.ndarray) -> None:
 @njit(**JIT)
 def orientation_error(R_world_desired: np.ndarray, R_world_actual: np.ndarray, out: np.ndarray) -> None:
     """transforms.orientation_error: world rotation vector (3,) from actual to desired, into out."""
-    R = R_world_desired @ R_world_actual.T
+    R = np.empty((3, 3))
+    for i in range(3):  # R = R_desired R_actual^T, written out: these are 3 x 3
+        for j in range(3):
+            R[i, j] = (R_world_desired[i, 0] * R_world_actual[j, 0] + R_world_desired[i, 1] * R_world_actual[j, 1]
+                       + R_world_desired[i, 2] * R_world_actual[j, 2])
     cos_angle = max(-1.0, min(1.0, (R[0, 0] + R[1, 1] + R[2, 2] - 1.0) * 0.5))
     if cos_angle < -0.999:
         so3_log_single(R, out)
@@ -113,6 +117,16 @@ def orientation_error(R_world_desired: np.ndarray, R_world_actual: np.ndarray, o
     out[0] = (R[2, 1] - R[1, 2]) * scale
     out[1] = (R[0, 2] - R[2, 0]) * scale
     out[2] = (R[1, 0] - R[0, 1]) * scale
+
+
+@njit(**JIT)
+def _rotate(R, v, out, transpose) -> None:
+    """out = R v (or R^T v) for R (3, 3), v (3,)."""
+    for i in range(3):
+        if transpose:
+            out[i] = R[0, i] * v[0] + R[1, i] * v[1] + R[2, i] * v[2]
+        else:
+            out[i] = R[i, 0] * v[0] + R[i, 1] * v[1] + R[i, 2] * v[2]
 
 
 @njit(**JIT)
@@ -149,15 +163,14 @@ def null_space_projector(J_world_fork: np.ndarray, out: np.ndarray) -> None:
 def external_wrench_world(reading, bias, R_world_ft, payload_mass_kg, out) -> None:
     """WrenchEstimator.external_wrench_world into out (6,): the wrench on the fork, world axes."""
     weight_world = np.array([0.0, 0.0, -9.81 * payload_mass_kg])
-    f_s = np.empty(3)
-    t_s = np.empty(3)
+    f_s = np.empty(6)
     for i in range(3):
         # R^T (m g): the payload's weight in the sensor frame
         f_s[i] = reading[i] - bias[i] - (R_world_ft[0, i] * weight_world[0] + R_world_ft[1, i] * weight_world[1]
                                          + R_world_ft[2, i] * weight_world[2])
-        t_s[i] = reading[3 + i] - bias[3 + i]
-    out[:3] = R_world_ft @ f_s
-    out[3:] = R_world_ft @ t_s
+        f_s[3 + i] = reading[3 + i] - bias[3 + i]
+    _rotate(R_world_ft, f_s[:3], out[:3], False)
+    _rotate(R_world_ft, f_s[3:], out[3:], False)
 
 
 @njit(**JIT)
@@ -194,17 +207,30 @@ def control_torques(q_rad, dq_rad_s, T_world_fork, J_world_fork, v_world_fork, w
     if scalars[S_TARED] > 0.0:
         # f_m: the wrench the tool exerts on its surroundings, mouth frame
         f_m = np.empty(6)
-        f_m[:3] = -(R_world_mouth.T @ wrench_ext_world[:3])
-        f_m[3:] = -(R_world_mouth.T @ wrench_ext_world[3:])
+        _rotate(R_world_mouth, wrench_ext_world[:3], f_m[:3], True)
+        _rotate(R_world_mouth, wrench_ext_world[3:], f_m[3:], True)
+        for i in range(6):
+            f_m[i] = -f_m[i]
         fbar = np.empty(6)
         reactivity_update(f_m, kP, kI_Hz, integral_mouth_Ns, scalars[S_DT], imp[6], imp[7], fbar)
-        f[:3] -= R_world_mouth @ fbar[:3]
-        f[3:] -= R_world_mouth @ fbar[3:]
+        fbar_world = np.empty(6)
+        _rotate(R_world_mouth, fbar[:3], fbar_world[:3], False)
+        _rotate(R_world_mouth, fbar[3:], fbar_world[3:], False)
+        for i in range(6):
+            f[i] -= fbar_world[i]
     if int(scalars[S_TICKS]) % refresh_ticks == 0:
-        null_space_projector(J_world_fork, N_null)
+        null_space_projector(np.ascontiguousarray(J_world_fork), N_null)
     scalars[S_TICKS] += 1.0
-    tau_posture = imp[4] * (q_posture_rad - q_rad) - imp[5] * dq_rad_s
-    tau_Nm[:] = J_world_fork.T @ f + N_null @ tau_posture
+    tau_posture = np.empty(7)
+    for j in range(7):
+        tau_posture[j] = imp[4] * (q_posture_rad[j] - q_rad[j]) - imp[5] * dq_rad_s[j]
+    for j in range(7):  # J^T f + N tau_posture
+        acc = 0.0
+        for r in range(6):
+            acc += J_world_fork[r, j] * f[r]
+        for c in range(7):
+            acc += N_null[j, c] * tau_posture[c]
+        tau_Nm[j] = acc
 
 
 def _view(name: str) -> tuple[int, int]:

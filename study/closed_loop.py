@@ -152,61 +152,64 @@ def run_closed_loop(sim: FeedingSim, robot: SimRobot, controller: FeedingControl
                     every_ticks: int, on_tick: Callable[[float], None]) -> None:
     """Run the trial from the robot's reset state until the controller ends it (or max_t_s):
     `confirm(kind)` answers the proctor's confirmations, `on_tick(t_s)` runs every `every_ticks`
-    ticks before the step (transforms for viewers)."""
+    ticks before the step (transforms for viewers). The ticks' rows go to `buf`."""
     m, d = sim.model, sim.data
     views = (d.qpos, d.qvel, d.site_xpos, d.site_xmat, d.xanchor, d.xaxis, d.xpos, d.xmat, d.xquat, d.sensordata)
     qpos, _, site_xpos, _, _, _, xpos, _, xquat, _ = views
     ctrl, eq_active = d.ctrl, d.eq_active
     index, arrays, ctl = sim.index, sim.arrays, controller.arrays.buffer
     record_index = np.array([sim._mouth_site, sim._head_body, sim._food_body, sim._jaw_qadr], dtype=np.int64)
-    before_physics = sim.before_physics  # the person's turn, at the person's rate
+    before_physics, update_contacts, step = sim.before_physics, sim.contacts.update, mujoco.mj_step
+    buf.reserve(buf.n + int(max_t_s / m.opt.timestep) + 2)
+    rows, n = buf.rows, buf.n
+    noise, noise_pos = sim.noise_block(), sim.noise_pos
     confirmed: dict[str, bool] = {}
     n_plans, traj = -1, controller.trajectory_packed
+    phase, ended = phase_index[controller.phase.value], controller.phase.terminal
     last_request: str | None = None
-    after_step = False
+    force = after_step = False
     tick = 0
     while True:
         t = d.time
-        noise, noise_pos = sim.noise_block(), sim.noise_pos
-        if after_step and (controller.phase.terminal or t >= max_t_s):  # the last command has been stepped
+        if after_step and (ended or t >= max_t_s):  # the last command has been stepped
             if robot_tick(t, True, True, *views, ctrl, eq_active, d.efc_force, index, arrays, noise, noise_pos, ctl,
-                          traj, buf.rows[0], 0, record_index) & WELD_EVENT:
+                          traj, rows[n], 0, record_index) & WELD_EVENT:
                 sim.record_weld_events()
+            buf.n = n
             return
-        force = last_request is not None or robot.pending_capture is not None or robot.estop
-        buf.reserve(buf.n + 1)
-        row = buf.rows[buf.n]
-        status = robot_tick(t, force, after_step, *views, ctrl, eq_active, d.efc_force, index, arrays, noise, noise_pos,
-                            ctl, traj, row, phase_index[controller.phase.value], record_index)
-        if status & WELD_EVENT:
-            sim.record_weld_events()
-        if status & NOISE_LOW:
-            sim.noise_block(grow=True)
-        if status & WAKE:
-            state = robot.observe(sim.current_sensors(), last_request)
-            pending = controller.awaiting_confirmation
-            if pending is not None:
-                if pending not in confirmed:
-                    confirmed[pending] = confirm(pending)
-                    if not confirmed[pending]:
-                        controller.abort(f"proctor declined the {pending}", t)
-                        return
-                state.confirmed = confirmed[pending]
-            command = controller.step(state)
-            apply_command(t, np.asarray(command.tau_Nm, dtype=float), np.asarray(command.q_wrist_target_rad, dtype=float),
-                          ctrl, index, arrays, ctl, row, phase_index[controller.phase.value], site_xpos, xpos, xquat,
-                          qpos, eq_active, record_index)
-            last_request = command.request_capture
-            if len(controller.planned) != n_plans:
-                n_plans, traj = len(controller.planned), controller.trajectory_packed
-        else:
-            last_request = None
-        buf.commit()
+        status = robot_tick(t, force or robot.estop, after_step, *views, ctrl, eq_active, d.efc_force, index, arrays,
+                            noise, noise_pos, ctl, traj, rows[n], phase, record_index)
+        if status:
+            if status & WELD_EVENT:
+                sim.record_weld_events()
+            if status & NOISE_LOW:
+                noise = sim.noise_block(grow=True)
+            if status & WAKE:
+                state = robot.observe(sim.current_sensors(), last_request)
+                pending = controller.awaiting_confirmation
+                if pending is not None:
+                    if pending not in confirmed:
+                        confirmed[pending] = confirm(pending)
+                        if not confirmed[pending]:
+                            controller.abort(f"proctor declined the {pending}", t)
+                            buf.n = n
+                            return
+                    state.confirmed = confirmed[pending]
+                command = controller.step(state)
+                phase, ended = phase_index[controller.phase.value], controller.phase.terminal
+                apply_command(t, np.asarray(command.tau_Nm, dtype=float), np.asarray(command.q_wrist_target_rad, dtype=float),
+                              ctrl, index, arrays, ctl, rows[n], phase, site_xpos, xpos, xquat, qpos, eq_active,
+                              record_index)
+                last_request = command.request_capture
+                force = last_request is not None or robot.pending_capture is not None
+                if len(controller.planned) != n_plans:
+                    n_plans, traj = len(controller.planned), controller.trajectory_packed
+        n += 1
         if tick % every_ticks == 0:
             on_tick(t)
         before_physics()
-        mujoco.mj_step(m, d)
+        step(m, d)
         if d.ncon:
-            sim.contacts.update(m, d)
+            update_contacts(m, d)
         after_step = True
         tick += 1

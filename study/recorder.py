@@ -133,16 +133,58 @@ def write_trial_mcap(path: Path, *, metadata: dict[str, dict], state: StateBuffe
     os.replace(tmp, path)
 
 
+def _varint(value: int) -> bytes:
+    out = bytearray()
+    while True:
+        byte, value = value & 0x7F, value >> 7
+        out.append(byte | (0x80 if value else 0))
+        if not value:
+            return bytes(out)
+
+
+def _packed_field(number: int, values: np.ndarray, typ: str) -> bytes:
+    """One packed repeated field in protobuf's wire format (what SerializeToString writes)."""
+    if len(values) == 0:
+        return b""
+    if typ == "double":
+        data = values.astype("<f8").tobytes()
+    elif typ == "float":
+        data = values.astype("<f4").tobytes()
+    else:  # uint32: varints, one byte each below 128 (phase indices, flags)
+        ints = values.astype(np.uint64)
+        data = ints.astype(np.uint8).tobytes() if ints.max() < 128 else b"".join(_varint(int(v)) for v in ints)
+    return _varint(number << 3 | 2) + _varint(len(data)) + data
+
+
+def encode_state_block(cols: dict[str, np.ndarray], start: int, stop: int) -> bytes:
+    """The StateBlock of ticks [start, stop) in protobuf's wire format, built from whole arrays
+    (field n = 1, then STATE_FIELDS from 2 on, in field order: the bytes SerializeToString gives)."""
+    n = stop - start
+    parts = [b"\x08" + _varint(n)] if n else []
+    for number, (name, typ, _, _) in enumerate(STATE_FIELDS, start=2):
+        parts.append(_packed_field(number, cols[name][start:stop].ravel(), typ))
+    return b"".join(parts)
+
+
+class _EncodedStateBlock:
+    """A StateBlock already encoded: mcap_protobuf's Writer takes it like the message (schema from DESCRIPTOR)."""
+
+    DESCRIPTOR = StateBlock.DESCRIPTOR
+
+    def __init__(self, data: bytes):
+        self._data = data
+
+    def SerializeToString(self) -> bytes:  # noqa: N802 (protobuf's name)
+        return self._data
+
+
 def _write_state(w: Writer, state: StateBuffer) -> None:
     cols = {name: state.column(name) for name, _, _, _ in STATE_FIELDS}
     for start in range(0, state.n, BLOCK_TICKS):
         stop = min(start + BLOCK_TICKS, state.n)
-        block = StateBlock(n=stop - start)
-        for name, typ, _, _ in STATE_FIELDS:
-            values = cols[name][start:stop].ravel()
-            getattr(block, name).extend(values.astype(np.uint32).tolist() if typ == "uint32" else values.tolist())
         t0 = float(cols["t_s"][start, 0])
-        w.write_message(TOPIC_STATE, block, log_time=_ns(t0), publish_time=_ns(t0))
+        w.write_message(TOPIC_STATE, _EncodedStateBlock(encode_state_block(cols, start, stop)), log_time=_ns(t0),
+                        publish_time=_ns(t0))
 
 
 def _write_json(w: Writer, topic: str, schema_name: str, payload: dict, log_time: int) -> None:

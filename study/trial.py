@@ -90,12 +90,13 @@ def run_trial(spec: TrialSpec, out: Path | None, *, confirm: Callable[[str], boo
     controller.start(robot.reset(chain.q_nominal_rad, controller.wrist_scan, food_offset))
 
     buf = StateBuffer(capacity=int(MAX_TRIAL_S / sim.model.opt.timestep) + 2)
-    body_ids = {name: sim.model.body(name).id for name in TF_BODIES}
+    body_ids = np.array([sim.model.body(name).id for name in TF_BODIES])
     body_poses = []
     d = sim.data
 
     def log_transforms(t_s: float) -> None:
-        body_poses.append((t_s, {n: (d.xpos[i].copy(), d.xquat[i].copy()) for n, i in body_ids.items()}))
+        p, q = d.xpos[body_ids], d.xquat[body_ids]  # fancy indexing copies
+        body_poses.append((t_s, dict(zip(TF_BODIES, zip(p, q)))))
 
     run_closed_loop(sim, robot, controller, buf, confirm=confirm, max_t_s=MAX_TRIAL_S, phase_index=PHASE_INDEX,
                     every_ticks=TF_EVERY_TICKS, on_tick=log_transforms)

@@ -55,10 +55,12 @@ def test_the_compiled_loop_commands_what_the_python_loop_commands():
 
 
 def test_a_trial_gives_the_same_bytes_alone_in_a_new_process_and_after_other_trials(tmp_path):
+    """Camera perception: the renderers, the compiled models and dlib are reused within a process."""
     spec = TrialSpec("less_reactive", "cheesecake", 4)
-    run_trial(TrialSpec("more_reactive", "carrot", 1), tmp_path / "other.mcap", perception="ground_truth")
-    run_trial(spec, tmp_path / "after.mcap", perception="ground_truth")
+    run_trial(TrialSpec("more_reactive", "carrot", 1), tmp_path / "other.mcap")
+    run_trial(TrialSpec("ours", "cheesecake", 9), tmp_path / "same_food.mcap")
+    run_trial(spec, tmp_path / "after.mcap")
     code = ("import sys; from pathlib import Path; from study.trial import TrialSpec, run_trial; "
-            f"run_trial(TrialSpec{tuple(spec.__dict__.values())[:3]!r}, Path(sys.argv[1]), perception='ground_truth')")
+            f"run_trial(TrialSpec{tuple(spec.__dict__.values())[:3]!r}, Path(sys.argv[1]))")
     subprocess.run([sys.executable, "-c", code, str(tmp_path / "alone.mcap")], check=True)
     assert (tmp_path / "after.mcap").read_bytes() == (tmp_path / "alone.mcap").read_bytes()

@@ -19,8 +19,8 @@ from sim.person import Person, PersonParams
 from study.cli import app
 from study.log_reader import (REQUIRED_TRIAL_KEYS, LogFileError, point_cloud_array, read_state, read_trial,
                               read_trial_info)
-from study.log_schema import STATE_FIELDS, decoder_factories
-from study.recorder import StateBuffer, write_trial_mcap
+from study.log_schema import STATE_FIELDS, StateBlock, decoder_factories
+from study.recorder import StateBuffer, encode_state_block, write_trial_mcap
 from study.trial import TrialSpec, run_trial
 
 DOC = Path(__file__).resolve().parents[1] / "docs" / "log-format.md"
@@ -342,3 +342,22 @@ def test_a_bad_head_track_names_the_file_and_the_problem(tmp_path, text, says):
     with pytest.raises(HeadTrackError) as e:
         HeadTrack.from_csv(path)
     assert str(e.value).startswith(str(path)) and says in str(e.value)
+
+
+def test_state_blocks_are_encoded_as_protobuf_would():
+    rng = np.random.default_rng(1)
+    n = 37
+    cols = {}
+    for name, typ, width, _ in STATE_FIELDS:
+        dtype = {"double": np.float64, "float": np.float32, "uint32": np.uint32}[typ]
+        values = rng.integers(0, 14 if name == "phase" else 2, (n, width)) if typ == "uint32" else rng.normal(0, 3, (n, width))
+        cols[name] = values.astype(dtype)
+    cols["q_rad"][3, 2] = 0.0  # explicit zeros stay in packed fields
+    block = StateBlock(n=n)
+    for name, typ, _, _ in STATE_FIELDS:
+        getattr(block, name).extend(cols[name].ravel().tolist())
+    assert encode_state_block(cols, 0, n) == block.SerializeToString()
+    cols["phase"][:] = 300  # multi-byte varints
+    block.ClearField("phase")
+    block.phase.extend([300] * n)
+    assert encode_state_block(cols, 0, n) == block.SerializeToString()

@@ -57,13 +57,6 @@ def _attachments(path):
         return list(make_reader(f).iter_attachments())
 
 
-def test_same_seed_same_bytes(tmp_path):
-    a, b = tmp_path / "a.mcap", tmp_path / "b.mcap"
-    run_trial(TrialSpec("more_reactive", "tofu", seed=7), a)
-    run_trial(TrialSpec("more_reactive", "tofu", seed=7), b)
-    assert a.read_bytes() == b.read_bytes()
-
-
 @pytest.mark.parametrize("args,named", [
     (["--food", "pizza"], "pizza"),
     (["--method", "foo"], "foo"),
