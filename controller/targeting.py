@@ -117,7 +117,8 @@ def load_camera_calibration(path: Path | None = None) -> dict[str, CameraCalibra
 
 
 @functools.cache
-def _default_calibration() -> dict[str, CameraCalibration]:
+def default_camera_calibration() -> dict[str, CameraCalibration]:
+    """data/cameras.toml, loaded once per process."""
     return load_camera_calibration()
 
 
@@ -131,7 +132,7 @@ def _default_chain():
 def camera_pose(capture: Capture, calibration: dict[str, CameraCalibration] | None = None) -> np.ndarray:
     """T_world_optical (4, 4) of the capture's camera: the calibration, and for the wrist camera the
     arm's forward kinematics at the exposure."""
-    cal = (calibration or _default_calibration())[capture.images["camera"]]
+    cal = (calibration or default_camera_calibration())[capture.images["camera"]]
     if cal.parent == "world":
         return cal.T_parent_optical
     from controller.kinematics import forward_kinematics
@@ -151,23 +152,30 @@ def _check_image(capture: Capture, cal: CameraCalibration) -> None:
 
 # ---------------------------------------------------------------- perception
 def perceive_food(capture: Capture) -> FoodScan:
-    """Food points from a scan capture: the D405 depth scan when it carries images."""
+    """Food points from a scan capture: the D405 depth scan when it carries images (computed once
+    per capture and kept in `capture.results`, so the log shows what the controller used)."""
     if capture.images:
-        cal = _default_calibration()[capture.images["camera"]]
-        _check_image(capture, cal)
-        return scan_food(capture.images["depth_m"], cal.K, camera_pose(capture), capture.images["T_world_fork"])
+        if "food_scan" not in capture.results:
+            cal = default_camera_calibration()[capture.images["camera"]]
+            _check_image(capture, cal)
+            capture.results["food_scan"] = scan_food(capture.images["depth_m"], cal.K, camera_pose(capture),
+                                                     capture.images["T_world_fork"])
+        return capture.results["food_scan"]
     if isinstance(capture.ground_truth, FoodScan):
         return capture.ground_truth
     raise ValueError(f"scan capture at t={capture.t_s:.3f} s carries no usable data")
 
 
 def detect_in_capture(capture: Capture) -> tuple[MouthEstimate, MouthDetection | None]:
-    """Mouth estimate from a face capture, and what the detector saw (None without images)."""
+    """Mouth estimate from a face capture, and what the detector saw (None without images); run
+    once per capture and kept in `capture.results`."""
     if capture.images:
-        cal = _default_calibration()[capture.images["camera"]]
-        _check_image(capture, cal)
-        det = detect_mouth(capture.images["rgb"], capture.images["depth_m"], cal.K)
-        return mouth_estimate(det, camera_pose(capture), R_WORLD_MOUTH_EXPECTED), det
+        if "mouth" not in capture.results:
+            cal = default_camera_calibration()[capture.images["camera"]]
+            _check_image(capture, cal)
+            det = detect_mouth(capture.images["rgb"], capture.images["depth_m"], cal.K)
+            capture.results["mouth"] = (mouth_estimate(det, camera_pose(capture), R_WORLD_MOUTH_EXPECTED), det)
+        return capture.results["mouth"]
     if isinstance(capture.ground_truth, MouthEstimate):
         return capture.ground_truth, None
     return MouthEstimate(False, np.zeros(3), np.eye(3), "face capture carries no usable data", "none"), None

@@ -70,6 +70,7 @@ class Capture:
     t_s: float
     images: dict = field(default_factory=dict)
     ground_truth: FoodScan | MouthEstimate | None = None
+    results: dict = field(default_factory=dict)  # perception computed from the images, kept for the log
 
 
 @dataclass

@@ -21,6 +21,7 @@ from sim.experience import ContactMeter
 from sim.face import add_face
 from sim.food import FoodSpec, apply_food_to_spec
 from sim import kernels
+from sim.cameras import CameraRig
 from sim.ft_sensor import FTSensorModel
 from sim.kernels import INDEX_LAYOUT, INDEX_SIZE, SIM_LAYOUT, SIM_SIZE
 from sim.person import Person, PersonParams, PersonPercept, decision_rate_hz
@@ -56,6 +57,11 @@ def _food_spec(food: FoodSpec) -> mujoco.MjSpec:
     apply_food_to_spec(spec, food)
     add_face(spec)
     return spec
+
+
+@functools.lru_cache(maxsize=None)
+def _camera_rig(food: FoodSpec) -> CameraRig:
+    return CameraRig(_compiled_model(food))
 
 
 @functools.lru_cache(maxsize=None)
@@ -162,6 +168,11 @@ class FeedingSim:
         for name, value in values.items():
             start, stop = layout[name]
             array[start:stop] = np.ravel(value)
+
+    def camera_rig(self) -> CameraRig:
+        """The cameras' renderers for this food, made once per process: they render this trial's
+        MjData with the food's compiled model, whose visuals a trial never changes."""
+        return _camera_rig(self.food)
 
     def view(self, name: str) -> np.ndarray:
         """A named slice of `arrays` (SIM_LAYOUT), shaped: T_world_fork (4, 4), J_world_fork_arm (6, 7) ..."""

@@ -16,8 +16,8 @@ from typing import NamedTuple
 
 import numpy as np
 
-from controller.targeting import (R_WORLD_MOUTH_EXPECTED, CameraCalibration, camera_pose, detect_in_capture,
-                                  entry_offsets, load_camera_calibration, perceive_food)
+from controller.targeting import (R_WORLD_MOUTH_EXPECTED, CameraCalibration, camera_pose, default_camera_calibration,
+                                  detect_in_capture, entry_offsets, perceive_food)
 from controller.types import Capture, Command, FoodScan, MouthEstimate, RobotState
 from sim.cameras import D405, D435, CameraRig, T_body_optical, camera_intrinsics
 from sim.world import FeedingSim, SimSensors
@@ -55,7 +55,7 @@ class SimRobot:
         # The cameras' own noise stream: spawned, so the F/T noise drawn from sim.rng stays the same.
         self._camera_rng = sim.rng.spawn(1)[0]
         if perception == "camera":
-            check_scene_cameras(sim, load_camera_calibration())
+            check_scene_cameras(sim, default_camera_calibration())
 
     def reset(self, q_arm_rad: np.ndarray, q_wrist_rad: np.ndarray, food_lateral_offset_m: float) -> RobotState:
         self._pending_capture = None
@@ -86,11 +86,8 @@ class SimRobot:
         return self._capture(kind, self.sim.sensors())
 
     def close(self) -> None:
-        """Free the cameras' OpenGL contexts (also done when the robot is garbage-collected)."""
-        rig = getattr(self, "_rig", None)  # __init__ may have stopped before making it
-        if rig is not None:
-            rig.close()
-            self._rig = None
+        """Let go of the cameras (their renderers stay with the process, shared by its trials of this food)."""
+        self._rig = None
 
     def __del__(self) -> None:
         self.close()
@@ -114,7 +111,7 @@ class SimRobot:
             self.captures.append((capture, CaptureTruth(T_mouth, food_pts, np.eye(4), np.eye(3))))
             return capture
         if self._rig is None:
-            self._rig = CameraRig(sim.model)
+            self._rig = sim.camera_rig()
         device = CAPTURE_DEVICES[kind]
         frame = self._rig.capture(device, sim.data, self._camera_rng)
         images = {
@@ -177,7 +174,7 @@ def perception_record(capture: Capture, truth: CaptureTruth, R_world_fork_entry:
     rec: dict = {"kind": capture.kind, "t_s": float(capture.t_s)}
     if capture.images:
         im = capture.images
-        cal = load_camera_calibration()[im["camera"]]
+        cal = default_camera_calibration()[im["camera"]]
         rec.update(camera=im["camera"], rgb=im["rgb"], depth_m=im["depth_m"], K=cal.K,
                    T_world_camera=camera_pose(capture), T_world_camera_true=truth.T_world_camera)
     if capture.kind == "scan":
