@@ -69,7 +69,7 @@ def main() -> None:
     per_participant = paper.trials_per_participant
     print(f"study: {args.participants} participant(s), {rows[0][1]} trials, seed {args.seed}, logging on, "
           f"{os.cpu_count()} cpus")
-    print(f"{'jobs':>4} {'trials':>6} {'wall [s]':>9} {'s/trial':>8} {'MB':>8}   paper study "
+    print(f"{'jobs':>4} {'trials':>6} {'wall [s]':>9} {'s/trial':>8} {'trials/s':>8} {'MB':>8}   paper study "
           f"({PAPER_PARTICIPANTS} x {per_participant} = {PAPER_PARTICIPANTS * per_participant} trials)")
     for jobs, trials, wall, size in rows:
         # one worker's time per trial, times the trials the busiest worker runs in the paper's study
@@ -77,7 +77,7 @@ def main() -> None:
         estimate = per_worker_trial * per_participant * math.ceil(PAPER_PARTICIPANTS / jobs)
         measured = args.participants == PAPER_PARTICIPANTS and trials == PAPER_PARTICIPANTS * per_participant
         note = f"{wall / 60:.1f} min (measured)" if measured else f"~{estimate / 60:.0f} min (extrapolated)"
-        print(f"{jobs:>4} {trials:>6} {wall:9.1f} {wall / trials:8.2f} {size / 1e6:8.1f}   {note}")
+        print(f"{jobs:>4} {trials:>6} {wall:9.1f} {wall / trials:8.2f} {trials / wall:8.2f} {size / 1e6:8.1f}   {note}")
     if len(trees) > 1:
         reference = next(iter(trees.values()))
         same = all(t == reference for t in trees.values())
