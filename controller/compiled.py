@@ -42,11 +42,12 @@ CONTROL_LAYOUT = _offsets((
     ("kP", (6,)), ("kI", (6,)), ("integral_mouth_Ns", (6,)), ("wrench_ext_world", (6,)), ("R_world_mouth", (3, 3)),
     ("q_posture", (7,)), ("N_null", (7, 7)), ("ft_bias", (6,)), ("tau_Nm", (7,)), ("impedance", (8,)),
     # payload mass [kg], tared (0/1), ticks of the posture projector, control period [s], safety limit [N],
-    # the next time the phase machine wants a turn [s], the plan's start [s] and sample period [s]
-    ("scalars", (8,)),
+    # the next time the phase machine wants a turn [s], the plan's start [s] and sample period [s],
+    # watching for the bite (0/1) and its force threshold [N]
+    ("scalars", (10,)),
 ))
 CONTROL_SIZE = max(stop for stop in (v[1] for v in CONTROL_LAYOUT.values()))
-S_MASS, S_TARED, S_TICKS, S_DT, S_LIMIT, S_WAKE, S_TRAJ_T0, S_TRAJ_DT = range(8)
+S_MASS, S_TARED, S_TICKS, S_DT, S_LIMIT, S_WAKE, S_TRAJ_T0, S_TRAJ_DT, S_BITE_WATCH, S_BITE_N = range(10)
 # pack_trajectory's columns: p (3), v (3), w (3), q_wrist (2), R row-major (9), quat wxyz (4)
 TRAJ_COLUMNS = 24
 
@@ -247,19 +248,26 @@ WAKE = 1  # control_step's return: the phase machine must run this tick (time, o
 
 @njit(**JIT)
 def control_step(ctl, t_s, q_rad, dq_rad_s, T_world_fork, J_world_fork, v_world_fork, ft_reading, R_world_ft,
-                 traj, refresh_ticks) -> int:
+                 traj, refresh_ticks, may_wake=True) -> int:
     """One tick of the controller between phase-machine turns: the external wrench, the software
     stop's check, the plan's set point and the torques into ctl's tau_Nm.
 
     Returns WAKE, with only the wrench updated, when the phase machine must run first: its wake
-    time has come, or the force is past the safety limit once the sensor is tared."""
+    time has come, the force is past the safety limit once the sensor is tared, or (while it
+    watches for the bite) the mouth-frame vertical force is past the bite threshold. With
+    `may_wake` False it runs the tick whatever (after the phase machine's turn)."""
     sc = ctl[_SC[0]:_SC[1]]
     wext = ctl[_WEXT[0]:_WEXT[1]]
-    external_wrench_world(ft_reading, ctl[_BIAS[0]:_BIAS[1]], R_world_ft, sc[S_MASS], wext)
-    if sc[S_TARED] > 0.0 and math.sqrt(wext[0] ** 2 + wext[1] ** 2 + wext[2] ** 2) > sc[S_LIMIT]:
-        return WAKE
-    if t_s >= sc[S_WAKE]:
-        return WAKE
+    if may_wake:  # (after the phase machine's turn, its wrench estimate of this tick stands)
+        external_wrench_world(ft_reading, ctl[_BIAS[0]:_BIAS[1]], R_world_ft, sc[S_MASS], wext)
+        if sc[S_TARED] > 0.0 and math.sqrt(wext[0] ** 2 + wext[1] ** 2 + wext[2] ** 2) > sc[S_LIMIT]:
+            return WAKE
+        if t_s >= sc[S_WAKE]:
+            return WAKE
+        if sc[S_BITE_WATCH] > 0.0:  # bite_detection.bite_detected: |F_y| in the mouth frame
+            R = ctl[_RM[0]:_RM[1]]
+            if abs(R[1] * wext[0] + R[4] * wext[1] + R[7] * wext[2]) > sc[S_BITE_N]:
+                return WAKE
     T_des = ctl[_TD[0]:_TD[1]].reshape((4, 4))
     v_des = ctl[_VD[0]:_VD[1]]
     k = sample_index(t_s - sc[S_TRAJ_T0], sc[S_TRAJ_DT], traj.shape[0])

@@ -9,8 +9,8 @@ from __future__ import annotations
 import numpy as np
 
 from controller.bite_detection import bite_detected
-from controller.compiled import (S_DT, S_LIMIT, S_MASS, S_TARED, S_TICKS, S_TRAJ_DT, S_TRAJ_T0, S_WAKE, ControlArrays,
-                                 impedance_vector, pack_trajectory)
+from controller.compiled import (S_BITE_N, S_BITE_WATCH, S_DT, S_LIMIT, S_MASS, S_TARED, S_TICKS, S_TRAJ_DT, S_TRAJ_T0,
+                                 S_WAKE, ControlArrays, impedance_vector, pack_trajectory)
 from controller.config import ControllerParams, MethodConfig, gains_6
 from controller.kinematics import (ForkChain, R_world_flange_facing, T_flange_fork, forward_kinematics,
                                    wrist_for_fork_pitch)
@@ -69,7 +69,7 @@ class FeedingController:
         self.events: list[Event] = []
         self.arrays = ControlArrays()
         self.arrays.impedance[:] = impedance_vector(params.impedance)
-        self.arrays.scalars[[S_DT, S_LIMIT]] = dt_s, params.safety_force_limit_N
+        self.arrays.scalars[[S_DT, S_LIMIT, S_BITE_N]] = dt_s, params.safety_force_limit_N, params.bite_force_threshold_N
         self.reactivity = ForceReactivity(params.impedance.integral_limit_Ns, params.impedance.force_deadband_N,
                                           integral=self.arrays.integral_mouth_Ns)
         self.wrench = WrenchEstimator(chain.fork_mass_kg, bias=self.arrays.ft_bias)
@@ -172,7 +172,11 @@ class FeedingController:
             return self._phase_t0 + tp.capture_settle_s - margin
         if phase == Phase.FACE_DETECT:
             return self._phase_t0 + tp.capture_settle_s - TARE_WINDOW_S - margin
-        return -np.inf  # confirmations and the wait for the bite watch every tick
+        if phase == Phase.WAIT_BITE and self.bite_time_s is None:  # the bite itself wakes it (bite watch)
+            return self._phase_t0 + self.method.bite_timeout_s - margin
+        if phase == Phase.WAIT_BITE and self.method.exit_on == "bite":
+            return self.bite_time_s + self.method.exit_delay_s - margin
+        return -np.inf  # confirmations, and waiting for the person to let go of the food, watch every tick
 
     def sync_arrays(self) -> None:
         """Write the phase machine's scalars (payload, tare, wake time, plan timing) into `arrays`."""
@@ -180,6 +184,7 @@ class FeedingController:
         sc[S_MASS], sc[S_TARED] = self.wrench.payload_mass_kg, float(self.wrench.tared)
         sc[S_WAKE], sc[S_TRAJ_T0] = self.next_wake_s(), self._traj_t0
         sc[S_TRAJ_DT] = self.trajectory._dt() if self.trajectory is not None else 1.0
+        sc[S_BITE_WATCH] = float(self.phase == Phase.WAIT_BITE and self.bite_time_s is None)
 
     def abort(self, reason: str, t_s: float) -> None:
         """End the transfer here (e.g. the proctor declined a confirmation); the reason is kept."""
@@ -188,6 +193,18 @@ class FeedingController:
         self._enter(Phase.ABORTED, t_s)
 
     def step(self, state: RobotState) -> Command:
+        """One 1 kHz tick: the phase machine's turn (`decide`), then the command."""
+        request = self.decide(state)
+        if self.phase in (Phase.SAFETY_STOP, Phase.ESTOP):
+            return self.hold_command(state)
+        if self.trajectory is not None:
+            self._desired_from_trajectory(state.t_s)
+        return Command(self._torques(state), self.q_wrist_target.copy(), request)
+
+    def decide(self, state: RobotState) -> str | None:
+        """The phase machine's turn: the wrench estimate, the e-stop and the software stop, the
+        phases' logic; returns the capture to request, if any. (`step` then commands; a compiled
+        loop may command itself from `arrays`, `hold_command` when stopped.)"""
         t = state.t_s
         self.wrench_ext_world = self.wrench.external_wrench_world(state.wrench_ft_sensor, state.R_world_ft)
         request = None
@@ -203,20 +220,14 @@ class FeedingController:
             self._enter(Phase.SAFETY_STOP, t)
         if not self.phase.terminal:
             request = self._advance(state)
-        if self.phase in (Phase.SAFETY_STOP, Phase.ESTOP):
-            command = self._hold_command(state)
-        else:
-            if self.trajectory is not None:
-                self._desired_from_trajectory(t)
-            command = Command(self._torques(state), self.q_wrist_target.copy(), request)
         self.sync_arrays()
-        return command
+        return request
 
     def _freeze(self, state: RobotState) -> None:
         self._hold_T = state.T_world_fork.copy()
         self._hold_w = state.q_wrist_rad.copy()
 
-    def _hold_command(self, state: RobotState) -> Command:
+    def hold_command(self, state: RobotState) -> Command:
         """Stopped: hold where the stop happened, no force reactivity."""
         self.T_desired, self.v_desired = self._hold_T, np.zeros(6)
         self.q_wrist_target = self._hold_w

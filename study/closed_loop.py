@@ -13,7 +13,6 @@ controller) decides and `apply_command` writes its command and the row. The pers
 
 from __future__ import annotations
 
-import os
 from pathlib import Path
 from typing import Callable
 
@@ -33,21 +32,24 @@ from study.recorder import STATE_COLUMNS, StateBuffer
 from study.robot_interface import SimRobot
 
 
-def _refresh_cache_stamp(dependencies) -> None:
-    """numba's on-disk cache is keyed on this file alone, not on the kernels it calls from other
-    modules: mark this file as changed when one of them is newer, so a stale kernel is recompiled."""
-    here = Path(__file__)
+def _drop_stale_cache(dependencies) -> None:
+    """numba's on-disk cache of this module's kernels is keyed on this file alone, not on the
+    kernels they call from other modules: drop it when one of those is newer than it, so the
+    kernels are compiled again (a read-only install caches elsewhere and does not change)."""
+    entries = list((Path(__file__).parent / "__pycache__").glob(f"{Path(__file__).stem}.*.nb[ic]"))
     try:
-        newest = max(Path(m.__file__).stat().st_mtime for m in dependencies)
-        if newest > here.stat().st_mtime:
-            os.utime(here)
-    except OSError:  # a read-only install: its files do not change either
+        if entries and max(Path(m.__file__).stat().st_mtime for m in dependencies) > min(
+                p.stat().st_mtime for p in entries):
+            for p in entries:
+                p.unlink(missing_ok=True)
+    except OSError:
         pass
 
 
-_refresh_cache_stamp((control_kernels, sim_kernels, recorder))
+_drop_stale_cache((control_kernels, sim_kernels, recorder))
 
 JIT = dict(cache=True, nogil=True)
+STOPPED = (Phase.SAFETY_STOP, Phase.ESTOP)  # held by FeedingController.hold_command
 WELD_EVENT = 2  # robot_tick's return bit: check_welds left an event in the sim's arrays
 NOISE_LOW = 4  # ... the pre-drawn F/T noise is about to run out
 
@@ -108,9 +110,13 @@ def record_row(row, t_s, phase, tau_Nm, q_wrist_target, sim_arrays, sim_index, c
 @njit(**JIT)
 def robot_tick(t_s, force_wake, after_step, qpos, qvel, site_xpos, site_xmat, xanchor, xaxis, xpos, xmat, xquat,
                sensordata, ctrl, eq_active, efc_force, sim_index, sim_arrays, noise, noise_pos, ctl, traj, row, phase,
-               record_index) -> int:
+               record_index, may_wake=True) -> int:
     """The robot's side of one tick after a physics step (see the module docstring). Returns a
-    bit set: WAKE (the phase machine must run; nothing was commanded or recorded), WELD_EVENT, NOISE_LOW."""
+    bit set: WAKE (the phase machine must run; nothing was commanded or recorded), WELD_EVENT, NOISE_LOW.
+
+    With after_step False it neither checks the welds nor reads the sensors (the readings are
+    current: the reset's, or this tick's after the phase machine's turn); with may_wake False it
+    commands and records whatever the wake conditions say."""
     status = 0
     if after_step:  # (before the first step, the readings are those of the reset)
         check_welds(efc_force, eq_active, xmat, sim_index, sim_arrays, t_s)
@@ -129,7 +135,7 @@ def robot_tick(t_s, force_wake, after_step, qpos, qvel, site_xpos, site_xmat, xa
         return status | WAKE
     if control_step(ctl, t_s, sim_arrays[_Q:_Q + 7], sim_arrays[_DQ:_DQ + 7], sim_arrays[_T:_T + 16].reshape((4, 4)),
                     sim_arrays[_J:_J + 42].reshape((6, 7)), sim_arrays[_V:_V + 6], sim_arrays[_FT:_FT + 6],
-                    sim_arrays[_RFT:_RFT + 9].reshape((3, 3)), traj, NULL_SPACE_REFRESH_TICKS) == WAKE:
+                    sim_arrays[_RFT:_RFT + 9].reshape((3, 3)), traj, NULL_SPACE_REFRESH_TICKS, may_wake) == WAKE:
         return status | WAKE
     tau, q_wrist_target = ctl[_TAU:_TAU + 7], ctl[_QWT:_QWT + 2]
     actuate(tau, q_wrist_target, sim_index, ctrl, sim_arrays)
@@ -195,15 +201,19 @@ def run_closed_loop(sim: FeedingSim, robot: SimRobot, controller: FeedingControl
                             buf.n = n
                             return
                     state.confirmed = confirmed[pending]
-                command = controller.step(state)
+                last_request = controller.decide(state)
                 phase, ended = phase_index[controller.phase.value], controller.phase.terminal
-                apply_command(t, np.asarray(command.tau_Nm, dtype=float), np.asarray(command.q_wrist_target_rad, dtype=float),
-                              ctrl, index, arrays, ctl, rows[n], phase, site_xpos, xpos, xquat, qpos, eq_active,
-                              record_index)
-                last_request = command.request_capture
-                force = last_request is not None or robot.pending_capture is not None
                 if len(controller.planned) != n_plans:
                     n_plans, traj = len(controller.planned), controller.trajectory_packed
+                if controller.phase in STOPPED:
+                    command = controller.hold_command(state)
+                    apply_command(t, np.asarray(command.tau_Nm, dtype=float), np.asarray(command.q_wrist_target_rad, dtype=float),
+                                  ctrl, index, arrays, ctl, rows[n], phase, site_xpos, xpos, xquat, qpos, eq_active,
+                                  record_index)
+                else:  # the phase machine has had its turn: the compiled tick commands and records
+                    robot_tick(t, False, False, *views, ctrl, eq_active, d.efc_force, index, arrays, noise, noise_pos,
+                               ctl, traj, rows[n], phase, record_index, False)
+                force = last_request is not None or robot.pending_capture is not None
         n += 1
         if tick % every_ticks == 0:
             on_tick(t)

@@ -11,10 +11,10 @@ import io
 import json
 import os
 from pathlib import Path
+from typing import NamedTuple
 
 import numpy as np
 from foxglove_schemas_protobuf.CompressedImage_pb2 import CompressedImage
-from foxglove_schemas_protobuf.FrameTransform_pb2 import FrameTransform
 from foxglove_schemas_protobuf.FrameTransforms_pb2 import FrameTransforms
 from foxglove_schemas_protobuf.Log_pb2 import Log
 from foxglove_schemas_protobuf.PackedElementField_pb2 import PackedElementField
@@ -28,6 +28,7 @@ from mcap_protobuf.writer import Writer
 from study.log_schema import (STATE_FIELDS, TOPIC_EVENTS, TOPIC_FACE, TOPIC_OUTCOME, TOPIC_PLAN, TOPIC_SCAN_IMAGE,
                               TOPIC_SCAN_POINTS, TOPIC_SCAN_RESULT, TOPIC_STATE, TOPIC_TF, TOPIC_WRIST_IMAGE,
                               StateBlock)
+from study.protobuf_wire import encode_frame_transforms, encode_state_block, encoded
 
 BLOCK_TICKS = 100
 
@@ -87,15 +88,17 @@ def _ns(t_s: float) -> int:
     return int(round(t_s * 1e9))
 
 
-def _tf(t_s: float, parent: str, child: str, p: np.ndarray, q_wxyz: np.ndarray) -> FrameTransform:
-    tf = FrameTransform(timestamp=_ts(t_s), parent_frame_id=parent, child_frame_id=child)
-    tf.translation.x, tf.translation.y, tf.translation.z = (float(v) for v in p)
-    tf.rotation.w, tf.rotation.x, tf.rotation.y, tf.rotation.z = (float(v) for v in q_wxyz)
-    return tf
+class BodyPoses(NamedTuple):
+    """World poses of named bodies sampled over a trial, for /tf."""
+
+    names: tuple[str, ...]
+    t_s: np.ndarray  # (M,)
+    p_world_m: np.ndarray  # (M, K, 3)
+    quat_wxyz: np.ndarray  # (M, K, 4)
 
 
 def write_trial_mcap(path: Path, *, metadata: dict[str, dict], state: StateBuffer,
-                     body_poses: list[tuple[float, dict[str, tuple[np.ndarray, np.ndarray]]]],
+                     body_poses: BodyPoses,
                      plans: list[tuple[float, np.ndarray, np.ndarray]], events: list[tuple[float, str, str]],
                      outcome: dict, scene_xml: str, attachments: dict[str, bytes] | None = None,
                      perception: list[dict] | None = None) -> None:
@@ -113,9 +116,7 @@ def write_trial_mcap(path: Path, *, metadata: dict[str, dict], state: StateBuffe
         _write_state(w, state)
         for rec in perception or []:
             _write_perception(w, rec)
-        for t_s, frames in body_poses:
-            msg = FrameTransforms(transforms=[_tf(t_s, "world", name, p, q) for name, (p, q) in frames.items()])
-            w.write_message(TOPIC_TF, msg, log_time=_ns(t_s), publish_time=_ns(t_s))
+        _write_transforms(w, body_poses)
         for t_s, p, q in plans:
             msg = PosesInFrame(timestamp=_ts(t_s), frame_id="world")
             for pi, qi in zip(p, q):
@@ -133,58 +134,20 @@ def write_trial_mcap(path: Path, *, metadata: dict[str, dict], state: StateBuffe
     os.replace(tmp, path)
 
 
-def _varint(value: int) -> bytes:
-    out = bytearray()
-    while True:
-        byte, value = value & 0x7F, value >> 7
-        out.append(byte | (0x80 if value else 0))
-        if not value:
-            return bytes(out)
-
-
-def _packed_field(number: int, values: np.ndarray, typ: str) -> bytes:
-    """One packed repeated field in protobuf's wire format (what SerializeToString writes)."""
-    if len(values) == 0:
-        return b""
-    if typ == "double":
-        data = values.astype("<f8").tobytes()
-    elif typ == "float":
-        data = values.astype("<f4").tobytes()
-    else:  # uint32: varints, one byte each below 128 (phase indices, flags)
-        ints = values.astype(np.uint64)
-        data = ints.astype(np.uint8).tobytes() if ints.max() < 128 else b"".join(_varint(int(v)) for v in ints)
-    return _varint(number << 3 | 2) + _varint(len(data)) + data
-
-
-def encode_state_block(cols: dict[str, np.ndarray], start: int, stop: int) -> bytes:
-    """The StateBlock of ticks [start, stop) in protobuf's wire format, built from whole arrays
-    (field n = 1, then STATE_FIELDS from 2 on, in field order: the bytes SerializeToString gives)."""
-    n = stop - start
-    parts = [b"\x08" + _varint(n)] if n else []
-    for number, (name, typ, _, _) in enumerate(STATE_FIELDS, start=2):
-        parts.append(_packed_field(number, cols[name][start:stop].ravel(), typ))
-    return b"".join(parts)
-
-
-class _EncodedStateBlock:
-    """A StateBlock already encoded: mcap_protobuf's Writer takes it like the message (schema from DESCRIPTOR)."""
-
-    DESCRIPTOR = StateBlock.DESCRIPTOR
-
-    def __init__(self, data: bytes):
-        self._data = data
-
-    def SerializeToString(self) -> bytes:  # noqa: N802 (protobuf's name)
-        return self._data
-
-
 def _write_state(w: Writer, state: StateBuffer) -> None:
     cols = {name: state.column(name) for name, _, _, _ in STATE_FIELDS}
     for start in range(0, state.n, BLOCK_TICKS):
         stop = min(start + BLOCK_TICKS, state.n)
         t0 = float(cols["t_s"][start, 0])
-        w.write_message(TOPIC_STATE, _EncodedStateBlock(encode_state_block(cols, start, stop)), log_time=_ns(t0),
+        w.write_message(TOPIC_STATE, encoded(StateBlock, encode_state_block(cols, start, stop)), log_time=_ns(t0),
                         publish_time=_ns(t0))
+
+
+def _write_transforms(w: Writer, body_poses: BodyPoses) -> None:
+    messages = encode_frame_transforms(body_poses.t_s, "world", body_poses.names, body_poses.p_world_m,
+                                       body_poses.quat_wxyz)
+    for t_s, data in zip(body_poses.t_s, messages):
+        w.write_message(TOPIC_TF, encoded(FrameTransforms, data), log_time=_ns(t_s), publish_time=_ns(t_s))
 
 
 def _write_json(w: Writer, topic: str, schema_name: str, payload: dict, log_time: int) -> None:

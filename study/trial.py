@@ -23,7 +23,7 @@ from sim.person import PersonParams, update_trust
 from sim.face import TEXTURE_FILE, face_png_bytes
 from sim.world import FeedingSim, scene_xml
 from study.log_schema import SCHEMA_VERSION
-from study.recorder import StateBuffer, write_trial_mcap
+from study.recorder import BodyPoses, StateBuffer, write_trial_mcap
 from study.closed_loop import run_closed_loop
 from study.robot_interface import SimRobot, perception_record
 
@@ -91,16 +91,19 @@ def run_trial(spec: TrialSpec, out: Path | None, *, confirm: Callable[[str], boo
 
     buf = StateBuffer(capacity=int(MAX_TRIAL_S / sim.model.opt.timestep) + 2)
     body_ids = np.array([sim.model.body(name).id for name in TF_BODIES])
-    body_poses = []
+    tf_t, tf_p, tf_q = [], [], []
     d = sim.data
 
     def log_transforms(t_s: float) -> None:
-        p, q = d.xpos[body_ids], d.xquat[body_ids]  # fancy indexing copies
-        body_poses.append((t_s, dict(zip(TF_BODIES, zip(p, q)))))
+        tf_t.append(t_s)
+        tf_p.append(d.xpos[body_ids])  # fancy indexing copies
+        tf_q.append(d.xquat[body_ids])
 
     run_closed_loop(sim, robot, controller, buf, confirm=confirm, max_t_s=MAX_TRIAL_S, phase_index=PHASE_INDEX,
                     every_ticks=TF_EVERY_TICKS, on_tick=log_transforms)
     state_t_s = float(d.time)
+    body_poses = BodyPoses(TF_BODIES, np.array(tf_t), np.array(tf_p).reshape(-1, len(TF_BODIES), 3),
+                           np.array(tf_q).reshape(-1, len(TF_BODIES), 4))
 
     arrival = _tip_in_mouth_at_arrival(buf, controller)
     outcome = judge_outcome(
@@ -180,7 +183,7 @@ MOVING_NEAR_PERSON = tuple(phase_index for phase_index, p in enumerate(PHASES)
                            if p in ("approach", "entry", "wait_bite", "exit"))
 
 
-def _experience(buf: StateBuffer, body_poses, controller: FeedingController, sim: FeedingSim,
+def _experience(buf: StateBuffer, body_poses: BodyPoses, controller: FeedingController, sim: FeedingSim,
                 outcome: TrialOutcome) -> dict[str, float]:
     """The person's experience measures, from the recorded trajectories and the contact meter."""
     t = buf.column("t_s")[:, 0]
@@ -189,8 +192,7 @@ def _experience(buf: StateBuffer, body_poses, controller: FeedingController, sim
     bite = sim.person.bite_clamped_t_s
     if bite is None and outcome.outcome == "success":
         bite = next((w.t_s for w in sim.weld_events if w.kind in ("food_released_from_fork", "food_tore_off_tines")), None)
-    arm = np.array([[frames[name][0] for name in INTRUSION_BODIES] for _, frames in body_poses]).reshape(
-        len(body_poses), len(INTRUSION_BODIES), 3)
+    arm = body_poses.p_world_m[:, [body_poses.names.index(name) for name in INTRUSION_BODIES]]
     return experience_measures(
         t_s=t, moving=moving, p_fork_m=buf.column("p_fork_m").astype(float),
         p_fork_desired_m=buf.column("p_fork_desired_m").astype(float), p_mouth_m=buf.column("p_mouth_m").astype(float),

@@ -20,7 +20,8 @@ from study.cli import app
 from study.log_reader import (REQUIRED_TRIAL_KEYS, LogFileError, point_cloud_array, read_state, read_trial,
                               read_trial_info)
 from study.log_schema import STATE_FIELDS, StateBlock, decoder_factories
-from study.recorder import StateBuffer, encode_state_block, write_trial_mcap
+from study.protobuf_wire import encode_frame_transforms, encode_state_block
+from study.recorder import BodyPoses, StateBuffer, write_trial_mcap
 from study.trial import TrialSpec, run_trial
 
 DOC = Path(__file__).resolve().parents[1] / "docs" / "log-format.md"
@@ -75,8 +76,9 @@ def test_write_then_read_gives_back_the_same_arrays(tmp_path):
                 cols[name][k] = rng.normal(0, 3, width)
         buf.commit()
     q = np.array([0.5, 0.5, -0.5, -0.5])
-    body_poses = [(t, {"fork": (np.array([t, 0.1, 0.2]), q), "head": (np.array([0.8, 0.0, 0.42]), q)})
-                  for t in (0.0, 0.033, 0.066)]
+    times = np.array([0.0, 0.033, 0.066])
+    body_poses = BodyPoses(("fork", "head"), times, np.array([[[t, 0.1, 0.2], [0.8, 0.0, 0.42]] for t in times]),
+                           np.tile(q, (3, 2, 1)))
     plan_p, plan_q = rng.normal(size=(5, 3)), np.tile([1.0, 0, 0, 0], (5, 1))
     events = [(0.0, "phase", "confirm_scan"), (0.1, "tare", ""), (0.2, "safety_stop", "|F| = 3.20 N > 3.0 N")]
     outcome = {"outcome": "safety_stop", "cause": "end-effector force above the software limit", "duration_s": 0.256}
@@ -361,3 +363,25 @@ def test_state_blocks_are_encoded_as_protobuf_would():
     block.ClearField("phase")
     block.phase.extend([300] * n)
     assert encode_state_block(cols, 0, n) == block.SerializeToString()
+
+
+def test_transforms_are_encoded_as_protobuf_would():
+    from foxglove_schemas_protobuf.FrameTransforms_pb2 import FrameTransforms
+    from google.protobuf.timestamp_pb2 import Timestamp
+
+    rng = np.random.default_rng(2)
+    t = np.array([0.0, 0.033, 1.5, 12.345678])
+    p = rng.normal(size=(4, 3, 3))
+    q = rng.normal(size=(4, 3, 4))
+    p[1, 0, 2] = 0.0  # zeros (left out of proto3) and a negative zero (kept)
+    q[2, 1, :] = [1.0, 0.0, 0.0, -0.0]
+    names = ("link1", "fork", "head")
+    for m, data in enumerate(encode_frame_transforms(t, "world", names, p, q)):
+        ns = int(round(t[m] * 1e9))
+        msg = FrameTransforms()
+        for k, name in enumerate(names):
+            tf = msg.transforms.add(timestamp=Timestamp(seconds=ns // 10**9, nanos=ns % 10**9),
+                                    parent_frame_id="world", child_frame_id=name)
+            tf.translation.x, tf.translation.y, tf.translation.z = p[m, k]
+            tf.rotation.w, tf.rotation.x, tf.rotation.y, tf.rotation.z = q[m, k]
+        assert data == msg.SerializeToString(), m
