@@ -56,12 +56,8 @@ class ContactMeter:
         if n == 0:
             return
         contact = data.contact
-        contact_totals(contact.geom[:n], contact.efc_address[:n], data.efc_force, self._is_robot, self._group_of,
-                       self._totals)
-        self.current_N = float(self._totals.sum())
-        if self.current_N > 0.0:
-            np.maximum(self.peak_N, self._totals, out=self.peak_N)
-            self.impulse_Ns += self._totals * model.opt.timestep
+        self.current_N = contact_totals(contact.geom[:n], contact.efc_address[:n], data.efc_force, self._is_robot,
+                                        self._group_of, self._totals, self.peak_N, self.impulse_Ns, model.opt.timestep)
 
 
 def rms(x: np.ndarray) -> float:

@@ -204,8 +204,9 @@ def check_welds(efc_force, eq_active, xmat, index, arrays, t_s) -> None:
 
 
 @njit(**JIT)
-def contact_totals(geom, efc_address, efc_force, is_robot, group_of, totals) -> None:
-    """Normal force (N) of the robot's contacts on each group of the person's geoms, into totals.
+def contact_totals(geom, efc_address, efc_force, is_robot, group_of, totals, peak_N, impulse_Ns, dt_s) -> float:
+    """Normal force (N) of the robot's contacts on each group of the person's geoms into totals,
+    the groups' peaks and impulses updated; returns the sum over groups.
 
     Elliptic cones (the scene's): a contact's first efc row is its normal force, what
     mj_contactForce returns as force[0]."""
@@ -221,3 +222,41 @@ def contact_totals(geom, efc_address, efc_force, is_robot, group_of, totals) -> 
         adr = efc_address[i]
         if adr >= 0:
             totals[group] += abs(efc_force[adr])
+    total = 0.0
+    for k in range(totals.shape[0]):
+        total += totals[k]
+        peak_N[k] = max(peak_N[k], totals[k])
+        impulse_Ns[k] += totals[k] * dt_s
+    return total
+
+
+FOOD_GEOM_CODES = {"ellipsoid": 0, "box": 1, "cylinder_x": 2}
+
+
+@njit(**JIT)
+def person_percept(site_xpos, site_xmat, xpos, xmat, mouth_site, tip_site, food_body, food_geom_code, half_extents,
+                   out) -> None:
+    """What the person's percept needs from the bodies, in the current mouth frame, into out (7,):
+    the fork tip (3), the food's centre (3), the height of the food's top (FoodSpec.extent_m of
+    the food's geom along the mouth's up axis, plus the centre's height)."""
+    for i in range(3):
+        tip = 0.0
+        food = 0.0
+        for r in range(3):
+            R_ri = site_xmat[mouth_site, 3 * r + i]  # R^T (p - p_mouth)
+            tip += R_ri * (site_xpos[tip_site, r] - site_xpos[mouth_site, r])
+            food += R_ri * (xpos[food_body, r] - site_xpos[mouth_site, r])
+        out[i] = tip
+        out[3 + i] = food
+    u = np.empty(3)  # the mouth's up axis in the food's frame: row 1 of R_mouth^T R_food
+    for j in range(3):
+        u[j] = (site_xmat[mouth_site, 1] * xmat[food_body, j] + site_xmat[mouth_site, 4] * xmat[food_body, 3 + j]
+                + site_xmat[mouth_site, 7] * xmat[food_body, 6 + j])
+    a = half_extents
+    if food_geom_code == 0:
+        extent = math.sqrt((a[0] * u[0]) ** 2 + (a[1] * u[1]) ** 2 + (a[2] * u[2]) ** 2)
+    elif food_geom_code == 1:
+        extent = a[0] * abs(u[0]) + a[1] * abs(u[1]) + a[2] * abs(u[2])
+    else:
+        extent = a[0] * abs(u[0]) + a[1] * math.hypot(u[1], u[2])
+    out[6] = out[4] + extent

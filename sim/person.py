@@ -259,7 +259,8 @@ class Person:
         tip = percept.p_mouth_fork_tip_m
         food = percept.p_mouth_food_m
         food_inside = food[2] < -self.INSIDE_DEPTH_M and abs(food[0]) < 0.03 and percept.food_on_fork
-        near = np.linalg.norm(tip) < self.APPROACH_OPEN_DISTANCE_M
+        tip_distance = math.sqrt(float(tip @ tip))
+        near = tip_distance < self.APPROACH_OPEN_DISTANCE_M
 
         if self.state == MouthState.CLOSED and near and percept.food_on_fork:
             if self._u_decline < p.reject_prob:
@@ -267,7 +268,7 @@ class Person:
             else:
                 self.state = MouthState.OPEN
         if self.state == MouthState.OPEN and not self._retract_decided and (
-                np.linalg.norm(tip) < self.RETRACT_DECISION_DISTANCE_M or percept.fork_contact_force_N > p.force_tolerance_N):
+                tip_distance < self.RETRACT_DECISION_DISTANCE_M or percept.fork_contact_force_N > p.force_tolerance_N):
             # Mistrust: a forceful touch alarms; otherwise the chance grows as trust falls.
             self._retract_decided = True
             alarmed = percept.fork_contact_force_N > p.force_tolerance_N
@@ -352,7 +353,7 @@ class Person:
             self._lean_target_m = np.zeros(3)
         dt, self._last_t = t - self._last_t, t
         step = self._lean_target_m - self._lean_m
-        dist = float(np.linalg.norm(step))
+        dist = math.sqrt(float(step @ step))
         speed = min(p.lean_speed_m_s, self.PULL_BACK_SPEED_M_S) if self.state == MouthState.CLAMPED else p.lean_speed_m_s
         if dist > 0:
             self._lean_m = self._lean_m + step * min(1.0, speed * max(dt, 0.0) / dist)

@@ -140,6 +140,9 @@ class FeedingSim:
         self._eq_jaw_food = m.equality("jaw_food").id
         self._food_qadr = m.joint("food_free").qposadr[0]
         self._jaw_qadr = m.joint("jaw").qposadr[0]
+        self._food_geom_code = kernels.FOOD_GEOM_CODES[food.geom]
+        self._food_half_extents = np.array(food.half_extents_m, dtype=float)
+        self._percept = np.zeros(7)  # kernels.person_percept's output
         self.index = np.zeros(INDEX_SIZE, dtype=np.int64)
         self.arrays = np.zeros(SIM_SIZE)
         self._fill(self.index, INDEX_LAYOUT, arm_qadr=self._arm_qadr, arm_dadr=self._arm_dadr,
@@ -265,14 +268,12 @@ class FeedingSim:
     # ---------------------------------------------------------------- person
     def _act_person(self) -> None:
         d = self.data
-        p_wm = d.site_xpos[self._mouth_site]
-        R_now = d.site_xmat[self._mouth_site].reshape(3, 3)
-        tip_world = d.site_xpos[self._tip_site]
-        tip = R_now.T @ (tip_world - p_wm)
-        food = R_now.T @ (d.xpos[self._food_body] - p_wm)
-        R_mouth_food = R_now.T @ d.xmat[self._food_body].reshape(3, 3)
-        food_top = float(food[1]) + self.food.extent_m(R_mouth_food[1])
+        seen = self._percept
+        kernels.person_percept(d.site_xpos, d.site_xmat, d.xpos, d.xmat, self._mouth_site, self._tip_site,
+                               self._food_body, self._food_geom_code, self._food_half_extents, seen)
+        tip, food, food_top = seen[0:3].copy(), seen[3:6].copy(), float(seen[6])
         # the fork's speed as the person saw it since the last decision
+        tip_world = d.site_xpos[self._tip_site]
         dp = tip_world - self._last_tip
         elapsed = float(d.time) - self._last_person_t_s
         tip_speed = math.sqrt(float(dp @ dp)) / elapsed if elapsed > 0 else 0.0

@@ -109,8 +109,8 @@ def record_row(row, t_s, phase, tau_Nm, q_wrist_target, sim_arrays, sim_index, c
 
 @njit(**JIT)
 def robot_tick(t_s, force_wake, after_step, qpos, qvel, site_xpos, site_xmat, xanchor, xaxis, xpos, xmat, xquat,
-               sensordata, ctrl, eq_active, efc_force, sim_index, sim_arrays, noise, noise_pos, ctl, traj, row, phase,
-               record_index, may_wake=True) -> int:
+               sensordata, ctrl, eq_active, efc_force, sim_index, sim_arrays, noise, noise_pos, ctl, traj, rows, n,
+               phase, record_index, may_wake=True) -> int:
     """The robot's side of one tick after a physics step (see the module docstring). Returns a
     bit set: WAKE (the phase machine must run; nothing was commanded or recorded), WELD_EVENT, NOISE_LOW.
 
@@ -139,7 +139,7 @@ def robot_tick(t_s, force_wake, after_step, qpos, qvel, site_xpos, site_xmat, xa
         return status | WAKE
     tau, q_wrist_target = ctl[_TAU:_TAU + 7], ctl[_QWT:_QWT + 2]
     actuate(tau, q_wrist_target, sim_index, ctrl, sim_arrays)
-    record_row(row, t_s, phase, tau, q_wrist_target, sim_arrays, sim_index, ctl, site_xpos, xpos, xquat, qpos,
+    record_row(rows[n], t_s, phase, tau, q_wrist_target, sim_arrays, sim_index, ctl, site_xpos, xpos, xquat, qpos,
                eq_active, record_index)
     return status
 
@@ -179,12 +179,12 @@ def run_closed_loop(sim: FeedingSim, robot: SimRobot, controller: FeedingControl
         t = d.time
         if after_step and (ended or t >= max_t_s):  # the last command has been stepped
             if robot_tick(t, True, True, *views, ctrl, eq_active, d.efc_force, index, arrays, noise, noise_pos, ctl,
-                          traj, rows[n], 0, record_index) & WELD_EVENT:
+                          traj, rows, n, 0, record_index) & WELD_EVENT:
                 sim.record_weld_events()
             buf.n = n
             return
         status = robot_tick(t, force or robot.estop, after_step, *views, ctrl, eq_active, d.efc_force, index, arrays,
-                            noise, noise_pos, ctl, traj, rows[n], phase, record_index)
+                            noise, noise_pos, ctl, traj, rows, n, phase, record_index)
         if status:
             if status & WELD_EVENT:
                 sim.record_weld_events()
@@ -212,7 +212,7 @@ def run_closed_loop(sim: FeedingSim, robot: SimRobot, controller: FeedingControl
                                   record_index)
                 else:  # the phase machine has had its turn: the compiled tick commands and records
                     robot_tick(t, False, False, *views, ctrl, eq_active, d.efc_force, index, arrays, noise, noise_pos,
-                               ctl, traj, rows[n], phase, record_index, False)
+                               ctl, traj, rows, n, phase, record_index, False)
                 force = last_request is not None or robot.pending_capture is not None
         n += 1
         if tick % every_ticks == 0:

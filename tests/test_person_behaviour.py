@@ -215,3 +215,30 @@ def test_the_head_comes_down_with_the_jaw_not_ahead_of_it():
         action = run(person, t0, t0 + 0.3, food_z=-0.015, jaw=jaw)
         drop = head_y - (action.neck_offset_m[1] - person.sway_m(t0 + 0.3 - DT)[1])
         assert drop == pytest.approx(done * gap, abs=2e-4)
+
+
+@pytest.mark.parametrize("food", ["strawberry", "carrot", "tofu", "blueberry"])
+def test_the_compiled_percept_is_the_plain_one(food):
+    """sim.kernels.person_percept against the mouth-frame math and FoodSpec.extent_m, at a tilted mouth."""
+    import mujoco
+
+    from sim.food import load_foods
+    from sim.kernels import FOOD_GEOM_CODES, person_percept
+    from sim.world import FeedingSim
+
+    spec = load_foods()[food]
+    sim = FeedingSim(spec, PersonParams.draw(np.random.default_rng(3)), np.random.default_rng(3))
+    sim.reset(np.array([0.3, -0.5, 0.2, -2.0, 0.1, 1.8, 0.5]), np.array([0.4, -0.6]), 0.002)
+    d = sim.data
+    d.qpos[sim._neck_qadr] = [0.01, -0.005, 0.02]
+    mujoco.mj_forward(sim.model, d)
+    out = np.zeros(7)
+    person_percept(d.site_xpos, d.site_xmat, d.xpos, d.xmat, sim._mouth_site, sim._tip_site, sim._food_body,
+                   FOOD_GEOM_CODES[spec.geom], np.array(spec.half_extents_m), out)
+    R = d.site_xmat[sim._mouth_site].reshape(3, 3)
+    p = d.site_xpos[sim._mouth_site]
+    food_mouth = R.T @ (d.xpos[sim._food_body] - p)
+    np.testing.assert_allclose(out[0:3], R.T @ (d.site_xpos[sim._tip_site] - p), atol=1e-12)
+    np.testing.assert_allclose(out[3:6], food_mouth, atol=1e-12)
+    top = food_mouth[1] + spec.extent_m((R.T @ d.xmat[sim._food_body].reshape(3, 3))[1])
+    assert out[6] == pytest.approx(top, abs=1e-12)
