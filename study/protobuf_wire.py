@@ -9,15 +9,19 @@ message itself (it registers the schema from the class's DESCRIPTOR).
 from __future__ import annotations
 
 import functools
-import struct
 
 import numpy as np
 
 from study.log_schema import STATE_FIELDS
 
 
+_ONE_BYTE = [bytes((v,)) for v in range(128)]
+
+
 def varint(value: int) -> bytes:
     """A non-negative integer as a protobuf varint."""
+    if value < 128:
+        return _ONE_BYTE[value]
     out = bytearray()
     while True:
         byte, value = value & 0x7F, value >> 7
@@ -45,20 +49,31 @@ def packed_field(number: int, values: np.ndarray, typ: str) -> bytes:
     return _field(number, data)
 
 
-def encode_state_block(cols: dict[str, np.ndarray], start: int, stop: int) -> bytes:
-    """bitelab.StateBlock of ticks [start, stop) of the STATE_FIELDS columns: field n = 1, then the
-    fields from 2 on, in field order."""
-    n = stop - start
-    parts = [b"\x08" + varint(n)] if n else []
-    for number, (name, typ, _, _) in enumerate(STATE_FIELDS, start=2):
-        parts.append(packed_field(number, cols[name][start:stop].ravel(), typ))
-    return b"".join(parts)
-
-
-def _doubles(values: np.ndarray) -> bytes:
-    """Fields 1.. of doubles, proto3 style: a value whose bits are all zero is left out."""
-    return b"".join(struct.pack("<Bd", (i + 1) << 3 | 1, v) for i, v in enumerate(values.tolist())
-                    if struct.pack("<d", v) != b"\x00" * 8)
+def encode_state_blocks(cols: dict[str, np.ndarray], block_ticks: int) -> list[bytes]:
+    """The STATE_FIELDS columns (n, width) as StateBlocks of `block_ticks` ticks (the last one
+    shorter): each field's values encoded once for all blocks, then cut."""
+    n = len(cols["t_s"])
+    starts = list(range(0, n, block_ticks))
+    per_field = []  # (field number, typ, width, that field's bytes for all ticks or None)
+    for number, (name, typ, width, _) in enumerate(STATE_FIELDS, start=2):
+        values = cols[name].reshape(n, width)
+        if typ == "uint32" and values.size and values.max() >= 128:
+            per_field.append((number, typ, width, values))  # multi-byte varints: per block
+        else:
+            dtype = {"double": "<f8", "float": "<f4", "uint32": np.uint8}[typ]
+            per_field.append((number, typ, width, values.astype(dtype).tobytes()))
+    blocks = []
+    for start in starts:
+        stop = min(start + block_ticks, n)
+        parts = [b"\x08" + varint(stop - start)]
+        for number, typ, width, data in per_field:
+            if isinstance(data, np.ndarray):
+                parts.append(packed_field(number, data[start:stop].ravel(), typ))
+                continue
+            size = {"double": 8, "float": 4, "uint32": 1}[typ] * width
+            parts.append(_field(number, data[start * size:stop * size]))
+        blocks.append(b"".join(parts))
+    return blocks
 
 
 def _timestamp(t_s: float) -> bytes:
@@ -68,34 +83,45 @@ def _timestamp(t_s: float) -> bytes:
     return (b"\x08" + varint(seconds) if seconds else b"") + (b"\x10" + varint(nanos) if nanos else b"")
 
 
+def _tagged_doubles(values: np.ndarray) -> np.ndarray:
+    """(..., n) doubles as (..., n, 9) bytes: each value behind its field tag (fields 1..n, wire type 1)."""
+    out = np.empty(values.shape + (9,), dtype=np.uint8)
+    out[..., 0] = (np.arange(values.shape[-1]) + 1) << 3 | 1
+    out[..., 1:] = np.ascontiguousarray(values, dtype="<f8")[..., None].view(np.uint8)
+    return out
+
+
 def encode_frame_transforms(t_s: np.ndarray, parent: str, names: tuple[str, ...], p_m: np.ndarray,
                             quat_wxyz: np.ndarray) -> list[bytes]:
     """foxglove.FrameTransforms, one message per sample: p_m (M, K, 3) and quat_wxyz (M, K, 4) of the
-    K frames `names` in `parent` at t_s (M,). Quaternions go out in foxglove's x, y, z, w order."""
+    K frames `names` in `parent` at t_s (M,). Quaternions go out in foxglove's x, y, z, w order; a
+    double whose bits are all zero is left out (proto3)."""
     xyzw = np.asarray(quat_wxyz, dtype=float)[..., [1, 2, 3, 0]]
     p_m = np.asarray(p_m, dtype=float)
     frames = [_field(2, parent.encode()) + _field(3, name.encode()) for name in names]
-    # translation (27 bytes) and rotation (36 bytes) of every frame at once where no value is zero
-    vec = np.zeros(p_m.shape[:2], dtype=[("t1", "u1"), ("x", "<f8"), ("t2", "u1"), ("y", "<f8"), ("t3", "u1"), ("z", "<f8")])
-    rot = np.zeros(p_m.shape[:2], dtype=[("t1", "u1"), ("x", "<f8"), ("t2", "u1"), ("y", "<f8"), ("t3", "u1"), ("z", "<f8"),
-                                          ("t4", "u1"), ("w", "<f8")])
-    for i, axis in enumerate("xyz"):
-        vec[f"t{i + 1}"], vec[axis] = (i + 1) << 3 | 1, p_m[..., i]
-    for i, axis in enumerate("xyzw"):
-        rot[f"t{i + 1}"], rot[axis] = (i + 1) << 3 | 1, xyzw[..., i]
-    dense = (np.concatenate([p_m, xyzw], axis=-1).view(np.uint64) != 0).all(axis=-1)
-    vec_bytes, rot_bytes = vec.tobytes(), rot.tobytes()
+    vec, rot = _tagged_doubles(p_m), _tagged_doubles(xyzw)  # (M, K, 3, 9), (M, K, 4, 9)
+    vec_kept, rot_kept = p_m.view(np.uint64) != 0, xyzw.view(np.uint64) != 0
+    dense = vec_kept.all(axis=-1) & rot_kept.all(axis=-1)
+    # a frame's body: translation (field 4, 27 bytes) then rotation (field 5, 36 bytes), 67 bytes in all
+    M, K = p_m.shape[:2]
+    bodies = np.empty((M, K, 67), dtype=np.uint8)
+    bodies[..., 0:2] = (0x22, 27)
+    bodies[..., 2:29] = vec.reshape(M, K, 27)
+    bodies[..., 29:31] = (0x2A, 36)
+    bodies[..., 31:67] = rot.reshape(M, K, 36)
+    dense_bodies = bodies.tobytes()
     messages = []
     for m, t in enumerate(np.asarray(t_s, dtype=float).tolist()):
         stamp = _field(1, _timestamp(t))
         parts = []
         for k, frame in enumerate(frames):
-            j = m * len(frames) + k
             if dense[m, k]:
-                body = b"\x22\x1b" + vec_bytes[27 * j:27 * j + 27] + b"\x2a\x24" + rot_bytes[36 * j:36 * j + 36]
+                j = 67 * (m * K + k)
+                body = dense_bodies[j:j + 67]
             else:
-                body = _field(4, _doubles(p_m[m, k])) + _field(5, _doubles(xyzw[m, k]))
-            parts.append(_field(1, stamp + frame + body))
+                body = (_field(4, vec[m, k][vec_kept[m, k]].tobytes()) + _field(5, rot[m, k][rot_kept[m, k]].tobytes()))
+            payload = stamp + frame + body
+            parts.append(b"\x0a" + varint(len(payload)) + payload)
         messages.append(b"".join(parts))
     return messages
 

@@ -28,7 +28,7 @@ from mcap_protobuf.writer import Writer
 from study.log_schema import (STATE_FIELDS, TOPIC_EVENTS, TOPIC_FACE, TOPIC_OUTCOME, TOPIC_PLAN, TOPIC_SCAN_IMAGE,
                               TOPIC_SCAN_POINTS, TOPIC_SCAN_RESULT, TOPIC_STATE, TOPIC_TF, TOPIC_WRIST_IMAGE,
                               StateBlock)
-from study.protobuf_wire import encode_frame_transforms, encode_state_block, encoded
+from study.protobuf_wire import encode_frame_transforms, encode_state_blocks, encoded
 
 BLOCK_TICKS = 100
 
@@ -136,11 +136,9 @@ def write_trial_mcap(path: Path, *, metadata: dict[str, dict], state: StateBuffe
 
 def _write_state(w: Writer, state: StateBuffer) -> None:
     cols = {name: state.column(name) for name, _, _, _ in STATE_FIELDS}
-    for start in range(0, state.n, BLOCK_TICKS):
-        stop = min(start + BLOCK_TICKS, state.n)
+    for start, data in zip(range(0, state.n, BLOCK_TICKS), encode_state_blocks(cols, BLOCK_TICKS)):
         t0 = float(cols["t_s"][start, 0])
-        w.write_message(TOPIC_STATE, encoded(StateBlock, encode_state_block(cols, start, stop)), log_time=_ns(t0),
-                        publish_time=_ns(t0))
+        w.write_message(TOPIC_STATE, encoded(StateBlock, data), log_time=_ns(t0), publish_time=_ns(t0))
 
 
 def _write_transforms(w: Writer, body_poses: BodyPoses) -> None:

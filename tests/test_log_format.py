@@ -20,7 +20,7 @@ from study.cli import app
 from study.log_reader import (REQUIRED_TRIAL_KEYS, LogFileError, point_cloud_array, read_state, read_trial,
                               read_trial_info)
 from study.log_schema import STATE_FIELDS, StateBlock, decoder_factories
-from study.protobuf_wire import encode_frame_transforms, encode_state_block
+from study.protobuf_wire import encode_frame_transforms, encode_state_blocks
 from study.recorder import BodyPoses, StateBuffer, write_trial_mcap
 from study.trial import TrialSpec, run_trial
 
@@ -355,14 +355,19 @@ def test_state_blocks_are_encoded_as_protobuf_would():
         values = rng.integers(0, 14 if name == "phase" else 2, (n, width)) if typ == "uint32" else rng.normal(0, 3, (n, width))
         cols[name] = values.astype(dtype)
     cols["q_rad"][3, 2] = 0.0  # explicit zeros stay in packed fields
-    block = StateBlock(n=n)
-    for name, typ, _, _ in STATE_FIELDS:
-        getattr(block, name).extend(cols[name].ravel().tolist())
-    assert encode_state_block(cols, 0, n) == block.SerializeToString()
+
+    def protobuf_blocks(size):
+        out = []
+        for start in range(0, n, size):
+            block = StateBlock(n=min(size, n - start))
+            for name, _, _, _ in STATE_FIELDS:
+                getattr(block, name).extend(cols[name][start:start + size].ravel().tolist())
+            out.append(block.SerializeToString())
+        return out
+
+    assert encode_state_blocks(cols, 10) == protobuf_blocks(10)  # three full blocks and a short one
     cols["phase"][:] = 300  # multi-byte varints
-    block.ClearField("phase")
-    block.phase.extend([300] * n)
-    assert encode_state_block(cols, 0, n) == block.SerializeToString()
+    assert encode_state_blocks(cols, 100) == protobuf_blocks(100)
 
 
 def test_transforms_are_encoded_as_protobuf_would():
