@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import copy
+import functools
 import tomllib
 from importlib.resources import files
 from pathlib import Path
@@ -18,15 +20,24 @@ def data_path(name: str) -> Path:
 
 
 def load_toml(path: Path | str) -> dict[str, Any]:
-    """Parse a TOML file; a missing or malformed file raises DataFileError naming it."""
+    """Parse a TOML file; a missing or malformed file raises DataFileError naming it.
+
+    Parsed once per version of the file in a process (keyed on its path, size and modification
+    time: a trial reads the same few files); each call gets its own copy."""
     path = Path(path)
     try:
-        with open(path, "rb") as f:
-            return tomllib.load(f)
+        st = path.stat()
+        return copy.deepcopy(_parse_toml(str(path), st.st_size, st.st_mtime_ns))
     except FileNotFoundError:
         raise DataFileError(f"{path}: file not found") from None
     except tomllib.TOMLDecodeError as e:
         raise DataFileError(f"{path}: malformed TOML: {e}") from None
+
+
+@functools.lru_cache(maxsize=64)
+def _parse_toml(path: str, size: int, mtime_ns: int) -> dict[str, Any]:
+    with open(path, "rb") as f:
+        return tomllib.load(f)
 
 
 def require_keys(table: dict[str, Any], keys: tuple[str, ...], where: str) -> None:
