@@ -11,6 +11,7 @@ import math
 from dataclasses import dataclass
 from enum import Enum
 from pathlib import Path
+from typing import NamedTuple
 
 import numpy as np
 
@@ -105,8 +106,7 @@ class MouthState(str, Enum):
     CHEWING = "chewing"  # the food is in the mouth
 
 
-@dataclass(frozen=True)
-class PersonPercept:
+class PersonPercept(NamedTuple):
     """What the person senses this tick (mouth frame: z out of the mouth, y up, x to the left)."""
 
     t_s: float
@@ -124,8 +124,7 @@ class PersonPercept:
     neck_offset_m: np.ndarray | None = None
 
 
-@dataclass(frozen=True)
-class PersonAction:
+class PersonAction(NamedTuple):
     """Set points for the neck (mouth-frame offsets from rest, m) and the jaw (rad), and the bite."""
 
     neck_offset_m: np.ndarray  # (3,) [x, y, z] of the head in its rest mouth frame

@@ -48,15 +48,17 @@ def build_model(food: FoodSpec) -> mujoco.MjModel:
 
 
 @functools.lru_cache(maxsize=None)
-def _compiled_model(food: FoodSpec) -> mujoco.MjModel:
-    return _food_spec(food).compile()
-
-
-def _food_spec(food: FoodSpec) -> mujoco.MjSpec:
+def _compiled(food: FoodSpec) -> tuple[mujoco.MjModel, str]:
+    """The food's scene compiled once per process, and its MJCF text (from the same compile)."""
     spec = mujoco.MjSpec.from_file(str(data_path("scene.xml")))
     apply_food_to_spec(spec, food)
     add_face(spec)
-    return spec
+    model = spec.compile()
+    return model, spec.to_xml()
+
+
+def _compiled_model(food: FoodSpec) -> mujoco.MjModel:
+    return _compiled(food)[0]
 
 
 @functools.lru_cache(maxsize=None)
@@ -64,12 +66,9 @@ def _camera_rig(food: FoodSpec) -> CameraRig:
     return CameraRig(_compiled_model(food))
 
 
-@functools.lru_cache(maxsize=None)
 def scene_xml(food: FoodSpec) -> str:
     """The trial's MJCF as text (for the log's attachment; its face texture is attached beside it)."""
-    spec = _food_spec(food)
-    spec.compile()
-    return spec.to_xml()
+    return _compiled(food)[1]
 
 
 class SimSensors(NamedTuple):

@@ -76,7 +76,7 @@ def test_with_the_food_taken_the_head_keeps_still_until_the_fork_is_out():
     t += 0.3
 
     def taken(t_s: float, tip_z: float):
-        pc = dataclasses.replace(percept(t_s, -0.015, jaw=0.3, lower=True, upper=True), food_on_fork=False,
+        pc = percept(t_s, -0.015, jaw=0.3, lower=True, upper=True)._replace(food_on_fork=False,
                                  p_mouth_fork_tip_m=np.array([0.0, -0.012, tip_z]))
         return person.act(pc).neck_offset_m - person.sway_m(t_s)
 
