@@ -1,5 +1,7 @@
 """Steps per second of the closed-loop trial (controller at 1 kHz, logging on) against raw mj_step
-of the same scene, measured in the same run; prints both and their ratio.
+of the same scene, measured in the same run; prints both and their ratio. The trials after the
+first reuse what a process builds once (compiled kernels, models, renderers, dlib); the median
+hides the first trial's one-off costs.
 
     .venv/bin/python benchmarks/trial_speed.py [--repeats 3]
 """
@@ -55,9 +57,11 @@ def main() -> None:
             raw.append(raw_mj_step_rate(n))
         size = np.mean([p.stat().st_size for p in Path(tmp).glob("*.mcap")])
     loop_rate, raw_rate = float(np.median(loop)), float(np.median(raw))
+    ratios = np.array(loop) / np.array(raw)  # each trial against the raw rate measured right after it
     print(f"closed loop (control + person + logging): {loop_rate:9.0f} steps/s")
     print(f"raw mj_step, same scene:                  {raw_rate:9.0f} steps/s")
-    print(f"ratio closed-loop / raw:                  {loop_rate / raw_rate:9.3f}")
+    print(f"ratio closed-loop / raw:                  {float(np.median(ratios)):9.3f}   "
+          f"(median of {len(ratios)} back-to-back pairs, range {ratios.min():.3f}-{ratios.max():.3f})")
     print(f"trial file size:                          {size / 1e6:9.2f} MB")
 
 
