@@ -18,7 +18,9 @@ from typing import Callable
 
 import mujoco
 import numpy as np
-from numba import njit
+from numba import carray, njit, types
+from numba.core import cgutils
+from numba.extending import intrinsic
 
 import controller.compiled as control_kernels
 import sim.kernels as sim_kernels
@@ -153,6 +155,69 @@ def apply_command(t_s, tau_Nm, q_wrist_target, ctrl, sim_index, sim_arrays, ctl,
                eq_active, record_index)
 
 
+# ------------------------------------------------------------------ one argument for the tick's arrays
+# Handing numba ~25 arrays costs more than the tick's math (~60 ns each to type-check), so the loop
+# passes one table of (address, rows, columns) instead; `TickArrays` keeps the arrays alive and the
+# kernel views them again with `carray`. The MjData arrays keep their addresses for the MjData's life.
+SLOTS = ("qpos", "qvel", "site_xpos", "site_xmat", "xanchor", "xaxis", "xpos", "xmat", "xquat", "sensordata", "ctrl",
+         "eq_active", "sim_index", "sim_arrays", "noise", "noise_pos", "ctl", "traj", "rows", "record_index")
+(S_QPOS, S_QVEL, S_SITE_XPOS, S_SITE_XMAT, S_XANCHOR, S_XAXIS, S_XPOS, S_XMAT, S_XQUAT, S_SENSORDATA, S_CTRL,
+ S_EQ_ACTIVE, S_SIM_INDEX, S_SIM_ARRAYS, S_NOISE, S_NOISE_POS, S_CTL, S_TRAJ, S_ROWS, S_RECORD_INDEX) = range(len(SLOTS))
+
+
+class TickArrays:
+    """The arrays of a trial's ticks as one int64 table (address, rows, columns) per SLOTS entry."""
+
+    def __init__(self, **arrays: np.ndarray):
+        self.table = np.zeros((len(SLOTS), 3), dtype=np.int64)
+        self._arrays: dict[str, np.ndarray] = {}
+        for name in SLOTS:
+            self.set(name, arrays[name])
+
+    def set(self, name: str, array: np.ndarray) -> None:
+        """Point slot `name` at `array` (C-contiguous, of the dtype the slot is read as)."""
+        if not array.flags.c_contiguous:
+            raise ValueError(f"{name}: the tick's arrays must be C-contiguous")
+        self._arrays[name] = array  # keeps it alive while the table points at it
+        rows, cols = (array.shape + (0,))[:2] if array.ndim <= 2 else (None, None)
+        self.table[SLOTS.index(name)] = (array.ctypes.data, rows, cols)
+
+
+@intrinsic
+def _pointer(typingctx, address):
+    """An int64 address as a void pointer (for carray)."""
+    def codegen(context, builder, signature, args):
+        return builder.inttoptr(args[0], cgutils.voidptr_t)
+    return types.voidptr(types.int64), codegen
+
+
+@njit(**JIT)
+def _f1(table, slot):
+    return carray(_pointer(table[slot, 0]), (table[slot, 1],), np.float64)
+
+
+@njit(**JIT)
+def _f2(table, slot):
+    return carray(_pointer(table[slot, 0]), (table[slot, 1], table[slot, 2]), np.float64)
+
+
+@njit(**JIT)
+def _i1(table, slot):
+    return carray(_pointer(table[slot, 0]), (table[slot, 1],), np.int64)
+
+
+@njit(**JIT)
+def robot_tick_table(t_s, force_wake, after_step, table, efc_force, n, phase, may_wake=True) -> int:
+    """robot_tick on the arrays of a TickArrays table."""
+    eq_active = carray(_pointer(table[S_EQ_ACTIVE, 0]), (table[S_EQ_ACTIVE, 1],), np.bool_)
+    return robot_tick(t_s, force_wake, after_step, _f1(table, S_QPOS), _f1(table, S_QVEL), _f2(table, S_SITE_XPOS),
+                      _f2(table, S_SITE_XMAT), _f2(table, S_XANCHOR), _f2(table, S_XAXIS), _f2(table, S_XPOS),
+                      _f2(table, S_XMAT), _f2(table, S_XQUAT), _f1(table, S_SENSORDATA), _f1(table, S_CTRL), eq_active,
+                      efc_force, _i1(table, S_SIM_INDEX), _f1(table, S_SIM_ARRAYS), _f2(table, S_NOISE),
+                      _i1(table, S_NOISE_POS), _f1(table, S_CTL), _f2(table, S_TRAJ), _f2(table, S_ROWS), n, phase,
+                      _i1(table, S_RECORD_INDEX), may_wake)
+
+
 def run_closed_loop(sim: FeedingSim, robot: SimRobot, controller: FeedingController, buf: StateBuffer, *,
                     confirm: Callable[[str], bool], max_t_s: float, phase_index: dict[str, int],
                     every_ticks: int, on_tick: Callable[[float], None]) -> None:
@@ -160,17 +225,21 @@ def run_closed_loop(sim: FeedingSim, robot: SimRobot, controller: FeedingControl
     `confirm(kind)` answers the proctor's confirmations, `on_tick(t_s)` runs every `every_ticks`
     ticks before the step (transforms for viewers). The ticks' rows go to `buf`."""
     m, d = sim.model, sim.data
-    views = (d.qpos, d.qvel, d.site_xpos, d.site_xmat, d.xanchor, d.xaxis, d.xpos, d.xmat, d.xquat, d.sensordata)
-    qpos, _, site_xpos, _, _, _, xpos, _, xquat, _ = views
-    ctrl, eq_active = d.ctrl, d.eq_active
+    qpos, site_xpos, xpos, xquat, ctrl, eq_active = d.qpos, d.site_xpos, d.xpos, d.xquat, d.ctrl, d.eq_active
     index, arrays, ctl = sim.index, sim.arrays, controller.arrays.buffer
     record_index = np.array([sim._mouth_site, sim._head_body, sim._food_body, sim._jaw_qadr], dtype=np.int64)
     before_physics, update_contacts, step = sim.before_physics, sim.contacts.update, mujoco.mj_step
     buf.reserve(buf.n + int(max_t_s / m.opt.timestep) + 2)
     rows, n = buf.rows, buf.n
-    noise, noise_pos = sim.noise_block(), sim.noise_pos
+    traj = controller.trajectory_packed
+    tick_arrays = TickArrays(
+        qpos=qpos, qvel=d.qvel, site_xpos=site_xpos, site_xmat=d.site_xmat, xanchor=d.xanchor, xaxis=d.xaxis,
+        xpos=xpos, xmat=d.xmat, xquat=xquat, sensordata=d.sensordata, ctrl=ctrl, eq_active=eq_active, sim_index=index,
+        sim_arrays=arrays, noise=sim.noise_block(), noise_pos=sim.noise_pos, ctl=ctl, traj=traj, rows=rows,
+        record_index=record_index)
+    table = tick_arrays.table
     confirmed: dict[str, bool] = {}
-    n_plans, traj = -1, controller.trajectory_packed
+    n_plans = len(controller.planned)
     phase, ended = phase_index[controller.phase.value], controller.phase.terminal
     last_request: str | None = None
     force = after_step = False
@@ -178,18 +247,16 @@ def run_closed_loop(sim: FeedingSim, robot: SimRobot, controller: FeedingControl
     while True:
         t = d.time
         if after_step and (ended or t >= max_t_s):  # the last command has been stepped
-            if robot_tick(t, True, True, *views, ctrl, eq_active, d.efc_force, index, arrays, noise, noise_pos, ctl,
-                          traj, rows, n, 0, record_index) & WELD_EVENT:
+            if robot_tick_table(t, True, True, table, d.efc_force, n, 0) & WELD_EVENT:
                 sim.record_weld_events()
             buf.n = n
             return
-        status = robot_tick(t, force or robot.estop, after_step, *views, ctrl, eq_active, d.efc_force, index, arrays,
-                            noise, noise_pos, ctl, traj, rows, n, phase, record_index)
+        status = robot_tick_table(t, force or robot.estop, after_step, table, d.efc_force, n, phase)
         if status:
             if status & WELD_EVENT:
                 sim.record_weld_events()
             if status & NOISE_LOW:
-                noise = sim.noise_block(grow=True)
+                tick_arrays.set("noise", sim.noise_block(grow=True))
             if status & WAKE:
                 state = robot.observe(sim.current_sensors(), last_request)
                 pending = controller.awaiting_confirmation
@@ -204,15 +271,15 @@ def run_closed_loop(sim: FeedingSim, robot: SimRobot, controller: FeedingControl
                 last_request = controller.decide(state)
                 phase, ended = phase_index[controller.phase.value], controller.phase.terminal
                 if len(controller.planned) != n_plans:
-                    n_plans, traj = len(controller.planned), controller.trajectory_packed
+                    n_plans = len(controller.planned)
+                    tick_arrays.set("traj", controller.trajectory_packed)
                 if controller.phase in STOPPED:
                     command = controller.hold_command(state)
                     apply_command(t, np.asarray(command.tau_Nm, dtype=float), np.asarray(command.q_wrist_target_rad, dtype=float),
                                   ctrl, index, arrays, ctl, rows[n], phase, site_xpos, xpos, xquat, qpos, eq_active,
                                   record_index)
                 else:  # the phase machine has had its turn: the compiled tick commands and records
-                    robot_tick(t, False, False, *views, ctrl, eq_active, d.efc_force, index, arrays, noise, noise_pos,
-                               ctl, traj, rows, n, phase, record_index, False)
+                    robot_tick_table(t, False, False, table, d.efc_force, n, phase, False)
                 force = last_request is not None or robot.pending_capture is not None
         n += 1
         if tick % every_ticks == 0:
