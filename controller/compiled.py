@@ -103,21 +103,25 @@ def so3_log_single(R: np.ndarray, out: np.ndarray) -> None:
 @njit(**JIT)
 def orientation_error(R_world_desired: np.ndarray, R_world_actual: np.ndarray, out: np.ndarray) -> None:
     """transforms.orientation_error: world rotation vector (3,) from actual to desired, into out."""
-    R = np.empty((3, 3))
-    for i in range(3):  # R = R_desired R_actual^T, written out: these are 3 x 3
-        for j in range(3):
-            R[i, j] = (R_world_desired[i, 0] * R_world_actual[j, 0] + R_world_desired[i, 1] * R_world_actual[j, 1]
-                       + R_world_desired[i, 2] * R_world_actual[j, 2])
-    cos_angle = max(-1.0, min(1.0, (R[0, 0] + R[1, 1] + R[2, 2] - 1.0) * 0.5))
+    Rd, Ra = R_world_desired, R_world_actual
+
+    def entry(i, j):  # (R_desired R_actual^T)[i, j]
+        return Rd[i, 0] * Ra[j, 0] + Rd[i, 1] * Ra[j, 1] + Rd[i, 2] * Ra[j, 2]
+
+    cos_angle = max(-1.0, min(1.0, (entry(0, 0) + entry(1, 1) + entry(2, 2) - 1.0) * 0.5))
     if cos_angle < -0.999:
+        R = np.empty((3, 3))
+        for i in range(3):
+            for j in range(3):
+                R[i, j] = entry(i, j)
         so3_log_single(R, out)
         return
     angle = math.acos(cos_angle)
     sin_angle = math.sin(angle)
     scale = 0.5 + angle * angle / 12.0 if sin_angle < 1e-6 else angle / (2.0 * sin_angle)
-    out[0] = (R[2, 1] - R[1, 2]) * scale
-    out[1] = (R[0, 2] - R[2, 0]) * scale
-    out[2] = (R[1, 0] - R[0, 1]) * scale
+    out[0] = (entry(2, 1) - entry(1, 2)) * scale
+    out[1] = (entry(0, 2) - entry(2, 0)) * scale
+    out[2] = (entry(1, 0) - entry(0, 1)) * scale
 
 
 @njit(**JIT)
@@ -133,11 +137,10 @@ def _rotate(R, v, out, transpose) -> None:
 @njit(**JIT)
 def impedance_wrench(T_world_desired, v_world_desired, T_world_fork, v_world_fork, imp, out) -> None:
     """reactive_impedance.impedance_wrench into out (6,) [N, N m], world frame."""
-    e_rot = np.empty(3)
-    orientation_error(T_world_desired[:3, :3], T_world_fork[:3, :3], e_rot)
+    orientation_error(T_world_desired[:3, :3], T_world_fork[:3, :3], out[3:])
     for i in range(3):
         out[i] = imp[0] * (T_world_desired[i, 3] - T_world_fork[i, 3]) + imp[2] * (v_world_desired[i] - v_world_fork[i])
-        out[3 + i] = imp[1] * e_rot[i] + imp[3] * (v_world_desired[3 + i] - v_world_fork[3 + i])
+        out[3 + i] = imp[1] * out[3 + i] + imp[3] * (v_world_desired[3 + i] - v_world_fork[3 + i])
 
 
 @njit(**JIT)
@@ -153,25 +156,54 @@ def reactivity_update(f_m_mouth, kP, kI_Hz, integral_mouth_Ns, dt_s, limit_Ns, d
 
 @njit(**JIT)
 def null_space_projector(J_world_fork: np.ndarray, out: np.ndarray) -> None:
-    """reactive_impedance.null_space_projector into out (7, 7)."""
-    JJt = J_world_fork @ J_world_fork.T
+    """reactive_impedance.null_space_projector into out (7, 7): N = I - J^T (J J^T + 1e-6 I)^-1 J,
+    the 6 x 6 system solved by Cholesky (it is symmetric positive definite), written out."""
+    n = J_world_fork.shape[1]
+    A = np.empty((6, 6))
     for i in range(6):
-        JJt[i, i] += 1e-6
-    out[:, :] = np.eye(J_world_fork.shape[1]) - J_world_fork.T @ np.linalg.solve(JJt, J_world_fork)
+        for j in range(i + 1):
+            acc = 0.0
+            for k in range(n):
+                acc += J_world_fork[i, k] * J_world_fork[j, k]
+            A[i, j] = acc + (1e-6 if i == j else 0.0)
+    L = np.zeros((6, 6))  # A = L L^T
+    for i in range(6):
+        for j in range(i + 1):
+            acc = A[i, j]
+            for k in range(j):
+                acc -= L[i, k] * L[j, k]
+            L[i, j] = math.sqrt(acc) if i == j else acc / L[j, j]
+    X = np.empty((6, n))  # X = A^-1 J: forward, then back substitution, column by column
+    for c in range(n):
+        for i in range(6):
+            acc = J_world_fork[i, c]
+            for k in range(i):
+                acc -= L[i, k] * X[k, c]
+            X[i, c] = acc / L[i, i]
+        for i in range(5, -1, -1):
+            acc = X[i, c]
+            for k in range(i + 1, 6):
+                acc -= L[k, i] * X[k, c]
+            X[i, c] = acc / L[i, i]
+    for r in range(n):
+        for c in range(n):
+            acc = 0.0
+            for k in range(6):
+                acc += J_world_fork[k, r] * X[k, c]
+            out[r, c] = (1.0 if r == c else 0.0) - acc
 
 
 @njit(**JIT)
 def external_wrench_world(reading, bias, R_world_ft, payload_mass_kg, out) -> None:
     """WrenchEstimator.external_wrench_world into out (6,): the wrench on the fork, world axes."""
-    weight_world = np.array([0.0, 0.0, -9.81 * payload_mass_kg])
-    f_s = np.empty(6)
+    weight_z = -9.81 * payload_mass_kg  # the payload's weight (world -z), in the sensor frame: R^T (m g)
+    f0 = reading[0] - bias[0] - R_world_ft[2, 0] * weight_z
+    f1 = reading[1] - bias[1] - R_world_ft[2, 1] * weight_z
+    f2 = reading[2] - bias[2] - R_world_ft[2, 2] * weight_z
+    t0, t1, t2 = reading[3] - bias[3], reading[4] - bias[4], reading[5] - bias[5]
     for i in range(3):
-        # R^T (m g): the payload's weight in the sensor frame
-        f_s[i] = reading[i] - bias[i] - (R_world_ft[0, i] * weight_world[0] + R_world_ft[1, i] * weight_world[1]
-                                         + R_world_ft[2, i] * weight_world[2])
-        f_s[3 + i] = reading[3 + i] - bias[3 + i]
-    _rotate(R_world_ft, f_s[:3], out[:3], False)
-    _rotate(R_world_ft, f_s[3:], out[3:], False)
+        out[i] = R_world_ft[i, 0] * f0 + R_world_ft[i, 1] * f1 + R_world_ft[i, 2] * f2
+        out[3 + i] = R_world_ft[i, 0] * t0 + R_world_ft[i, 1] * t1 + R_world_ft[i, 2] * t2
 
 
 @njit(**JIT)
@@ -203,26 +235,23 @@ def control_torques(q_rad, dq_rad_s, T_world_fork, J_world_fork, v_world_fork, w
                     v_desired, kP, kI_Hz, integral_mouth_Ns, R_world_mouth, q_posture_rad, N_null, scalars, imp,
                     refresh_ticks, tau_Nm) -> None:
     """FeedingController._torques: impedance, PI force reactivity once tared, posture in the null space."""
-    f = np.empty(6)
+    work = np.empty(31)  # one allocation for the tick's temporaries
+    f, f_m, fbar, fbar_world, tau_posture = work[0:6], work[6:12], work[12:18], work[18:24], work[24:31]
     impedance_wrench(T_desired, v_desired, T_world_fork, v_world_fork, imp, f)
     if scalars[S_TARED] > 0.0:
         # f_m: the wrench the tool exerts on its surroundings, mouth frame
-        f_m = np.empty(6)
         _rotate(R_world_mouth, wrench_ext_world[:3], f_m[:3], True)
         _rotate(R_world_mouth, wrench_ext_world[3:], f_m[3:], True)
         for i in range(6):
             f_m[i] = -f_m[i]
-        fbar = np.empty(6)
         reactivity_update(f_m, kP, kI_Hz, integral_mouth_Ns, scalars[S_DT], imp[6], imp[7], fbar)
-        fbar_world = np.empty(6)
         _rotate(R_world_mouth, fbar[:3], fbar_world[:3], False)
         _rotate(R_world_mouth, fbar[3:], fbar_world[3:], False)
         for i in range(6):
             f[i] -= fbar_world[i]
     if int(scalars[S_TICKS]) % refresh_ticks == 0:
-        null_space_projector(np.ascontiguousarray(J_world_fork), N_null)
+        null_space_projector(J_world_fork, N_null)
     scalars[S_TICKS] += 1.0
-    tau_posture = np.empty(7)
     for j in range(7):
         tau_posture[j] = imp[4] * (q_posture_rad[j] - q_rad[j]) - imp[5] * dq_rad_s[j]
     for j in range(7):  # J^T f + N tau_posture

@@ -119,7 +119,8 @@ def read_sensors(qpos, qvel, site_xpos, site_xmat, xanchor, xaxis, sensordata, i
     arrays[_T + 12] = arrays[_T + 13] = arrays[_T + 14] = 0.0
     arrays[_T + 15] = 1.0
     mat2quat(site_xmat[tip], arrays[_QUAT:_QUAT + 4])
-    v = np.zeros(6)
+    for r in range(6):
+        arrays[_V + r] = 0.0
     for c in range(9):  # 7 arm joints, then scoop and twirl
         j = index[_I_JJ + c]
         ax, ay, az = xaxis[j, 0], xaxis[j, 1], xaxis[j, 2]
@@ -129,10 +130,9 @@ def read_sensors(qpos, qvel, site_xpos, site_xmat, xanchor, xaxis, sensordata, i
         col = (ay * rz - az * ry, az * rx - ax * rz, ax * ry - ay * rx, ax, ay, az)
         qd = qvel[index[_I_JD + c]]
         for r in range(6):
-            v[r] += col[r] * qd
+            arrays[_V + r] += col[r] * qd
             if c < 7:
                 arrays[_J + 7 * r + c] = col[r]
-    arrays[_V:_V + 6] = v
     fa, ta = index[_I_FADR], index[_I_TADR]
     for i in range(3):
         arrays[_FT + i] = -sensordata[fa + i] + arrays[_BIAS + i] + noise_row[i] * arrays[_STD + i]
@@ -170,23 +170,24 @@ def check_welds(efc_force, eq_active, xmat, index, arrays, t_s) -> None:
     Reads the welds' constraint forces of the step just taken; switches a weld off in `eq_active`
     and writes [fork code, force, jaw code, force] into arrays["weld_events"] (codes WELD_*)."""
     eq_fork, eq_jaw = index[_I_EQF], index[_I_EQJ]
-    at_step = eq_active.copy()  # the rows of this step's efc_force follow the welds active in it
+    # the rows of this step's efc_force follow the welds active in it: read before switching any off
+    fork_held, jaw_held = eq_active[eq_fork], eq_active[eq_jaw]
+    s_fork, s_jaw = _weld_rows_start(eq_active, eq_fork), _weld_rows_start(eq_active, eq_jaw)
     for i in range(4):
         arrays[_WELD + i] = 0.0
-    if at_step[eq_fork]:
-        s = _weld_rows_start(at_step, eq_fork)
+    if fork_held:
         fork = index[_I_FORK]
-        f = np.empty(3)
-        for r in range(3):  # the weld's load in the fork frame: R^T f_world
-            f[r] = xmat[fork, r] * efc_force[s] + xmat[fork, 3 + r] * efc_force[s + 1] + xmat[fork, 6 + r] * efc_force[s + 2]
-        axial = f[2]  # > 0: pulled off over the tips of the tines
-        lateral = math.hypot(f[0], f[1])
-        if at_step[eq_jaw]:
+        f0 = xmat[fork, 0] * efc_force[s_fork] + xmat[fork, 3] * efc_force[s_fork + 1] + xmat[fork, 6] * efc_force[s_fork + 2]
+        f1 = xmat[fork, 1] * efc_force[s_fork] + xmat[fork, 4] * efc_force[s_fork + 1] + xmat[fork, 7] * efc_force[s_fork + 2]
+        axial = xmat[fork, 2] * efc_force[s_fork] + xmat[fork, 5] * efc_force[s_fork + 1] + xmat[fork, 8] * efc_force[s_fork + 2]
+        # (the weld's load in the fork frame, R^T f; axial > 0: pulled off over the tips of the tines)
+        lateral = math.hypot(f0, f1)
+        if jaw_held:
             arrays[_PULL] = max(arrays[_PULL], axial)
         total = math.sqrt(axial * axial + lateral * lateral)
         if arrays[_FRAG] > 0 and total > arrays[_BREAK]:
             eq_active[eq_fork] = 0
-            if at_step[eq_jaw]:  # held by the teeth, the piece tears off the tines and stays in the mouth
+            if jaw_held:  # held by the teeth, the piece tears off the tines and stays in the mouth
                 arrays[_WELD], arrays[_WELD + 1] = WELD_TORE_OFF, total
             else:
                 arrays[_BROKEN] = 1.0
@@ -195,9 +196,8 @@ def check_welds(efc_force, eq_active, xmat, index, arrays, t_s) -> None:
         if axial > arrays[_RET] or lateral > arrays[_LAT] * arrays[_RET]:
             eq_active[eq_fork] = 0
             arrays[_WELD], arrays[_WELD + 1] = WELD_RELEASED, total
-    if at_step[eq_jaw]:
-        s = _weld_rows_start(at_step, eq_jaw)
-        f_jaw = math.sqrt(efc_force[s] ** 2 + efc_force[s + 1] ** 2 + efc_force[s + 2] ** 2)
+    if jaw_held:
+        f_jaw = math.sqrt(efc_force[s_jaw] ** 2 + efc_force[s_jaw + 1] ** 2 + efc_force[s_jaw + 2] ** 2)
         if f_jaw > arrays[_GRIP]:
             eq_active[eq_jaw] = 0
             arrays[_WELD + 2], arrays[_WELD + 3] = WELD_SLIPPED, f_jaw
