@@ -4,9 +4,10 @@ per trial and per channel, and the time to read a trial back and to build its re
 
     .venv/bin/python benchmarks/logging_cost.py [--repeats 3] [--method ours] [--food strawberry]
 
-The append and the write are timed inside a real trial (study.trial._record and
-study.trial.write_trial_mcap wrapped with a timer); the transform snapshot, which run_trial does
-inline, is timed on the same scene with the same code.
+The tick's row of the log is written inside the compiled tick (study.closed_loop.record_row), so
+its cost is the trial with a file against the same trial without one, less the write; the write is
+timed inside a real trial (study.trial.write_trial_mcap wrapped with a timer); the transform
+snapshot, which run_trial does every TF_EVERY_TICKS ticks, is timed on the same scene the same way.
 """
 
 from __future__ import annotations
@@ -23,41 +24,29 @@ from study.log_reader import read_trial
 from study.trial import TF_BODIES, TF_EVERY_TICKS, TrialSpec, run_trial
 
 
-def timer_overhead_s(n: int = 200_000) -> float:
-    t0 = time.perf_counter()
-    for _ in range(n):
-        time.perf_counter()
-    return (time.perf_counter() - t0) / n
-
-
 def timed_trial(spec: TrialSpec, out: Path | None) -> dict:
-    """Run a trial with the recording path's parts timed."""
-    record_s, write_s, calls = [0.0], [0.0], [0]
-    original_record, original_write = trial_module._record, trial_module.write_trial_mcap
-
-    def record(*args, **kwargs):
-        t0 = time.perf_counter()
-        original_record(*args, **kwargs)
-        record_s[0] += time.perf_counter() - t0
-        calls[0] += 1
+    """Run a trial with its MCAP write timed."""
+    write_s = [0.0]
+    original_write = trial_module.write_trial_mcap
 
     def write(*args, **kwargs):
         t0 = time.perf_counter()
         original_write(*args, **kwargs)
         write_s[0] += time.perf_counter() - t0
 
-    trial_module._record, trial_module.write_trial_mcap = record, write
+    trial_module.write_trial_mcap = write
     try:
         t0 = time.perf_counter()
         result = run_trial(spec, out)
         wall = time.perf_counter() - t0
     finally:
-        trial_module._record, trial_module.write_trial_mcap = original_record, original_write
-    return {"wall_s": wall, "ticks": calls[0], "record_s": record_s[0], "write_s": write_s[0], "result": result}
+        trial_module.write_trial_mcap = original_write
+    ticks = int(round(result.duration_s / 0.001))
+    return {"wall_s": wall, "ticks": ticks, "write_s": write_s[0], "result": result}
 
 
 def tf_snapshot_s(n: int = 2000) -> float:
-    """One /tf snapshot as run_trial takes it (13 bodies' xpos and xquat copied)."""
+    """One /tf snapshot as run_trial takes it (the bodies' xpos and xquat copied by fancy indexing)."""
     from sim.food import load_foods
     from sim.person import PersonParams
     from sim.world import FeedingSim
@@ -65,11 +54,13 @@ def tf_snapshot_s(n: int = 2000) -> float:
     rng = np.random.default_rng(0)
     sim = FeedingSim(load_foods()["strawberry"], PersonParams.draw(rng), rng)
     d = sim.data
-    body_ids = {name: sim.model.body(name).id for name in TF_BODIES}
-    poses = []
+    body_ids = np.array([sim.model.body(name).id for name in TF_BODIES])
+    t, p, q = [], [], []
     t0 = time.perf_counter()
     for k in range(n):
-        poses.append((k * 1e-3, {b: (d.xpos[i].copy(), d.xquat[i].copy()) for b, i in body_ids.items()}))
+        t.append(k * 1e-3)
+        p.append(d.xpos[body_ids])
+        q.append(d.xquat[body_ids])
     return (time.perf_counter() - t0) / n
 
 
@@ -95,10 +86,10 @@ def main() -> None:
     parser.add_argument("--method", default="ours")
     parser.add_argument("--food", default="strawberry")
     args = parser.parse_args()
-    overhead = timer_overhead_s()
     rows = []
     with tempfile.TemporaryDirectory() as tmp:
         tmp = Path(tmp)
+        run_trial(TrialSpec(args.method, args.food, args.repeats), None)  # warm-up: dlib, renderers, kernels
         for r in range(args.repeats):
             spec = TrialSpec(args.method, args.food, r)
             with_log = timed_trial(spec, tmp / f"t{r}.mcap")
@@ -118,9 +109,10 @@ def main() -> None:
     ticks = np.array([w["ticks"] for w, _, _ in rows])
     step_us = np.array([w["wall_s"] for w, _, _ in rows]) / ticks * 1e6
     step_no_file_us = np.array([wo["wall_s"] for _, wo, _ in rows]) / ticks * 1e6
-    append_us = np.array([w["record_s"] / w["ticks"] - overhead for w, _, _ in rows]) * 1e6
     write_ms = np.array([w["write_s"] for w, _, _ in rows]) * 1e3
     write_us_per_tick = write_ms * 1e3 / ticks
+    # the row's cost inside the compiled tick: with a file, less the write, against without one
+    append_us = np.maximum(step_us - write_us_per_tick - step_no_file_us, 0.0)
     snap_us_per_tick = snap * 1e6 / TF_EVERY_TICKS
     total_us = append_us + snap_us_per_tick + write_us_per_tick
     size = np.array([s for _, _, s in rows])
@@ -130,7 +122,7 @@ def main() -> None:
     print(f"  same trial without writing a file:                        {med(step_no_file_us):7.1f} us")
     in_loop_us = append_us + snap_us_per_tick
     print("logging cost per control step:")
-    print(f"  in the 1 kHz loop: state buffer append (study.trial._record)  {med(append_us):7.2f} us")
+    print(f"  in the 1 kHz loop: the row (in robot_tick; noisy difference)  {med(append_us):7.2f} us")
     print(f"  in the 1 kHz loop: /tf snapshot every {TF_EVERY_TICKS} ticks ({snap * 1e6:.1f} us each) {snap_us_per_tick:7.2f} us")
     print(f"  in the loop, total:                                          {med(in_loop_us):7.2f} us "
           f"= {med(in_loop_us) / 10:.2f} % of the 1 ms budget")
