@@ -1,12 +1,14 @@
 """The trial's 1 kHz loop: the robot's side of a tick in one compiled call, the phase machine,
 perception and the person in Python only when they have something to do.
 
-Each tick, after `mj_step`: `robot_tick` (numba) checks the food's welds, reads the sensors, runs
-the controller between phase-machine turns (controller.compiled.control_step), writes `ctrl` and
-the tick's row of the log. It hands the tick to Python instead (`WAKE`) when the phase machine
-must run: its wake time (FeedingController.next_wake_s), a capture in flight, a confirmation, the
-e-stop or a force past the safety limit. Then `FeedingController.step` (the plain-Python
-controller) decides and `apply_command` writes its command and the row. The person decides every
+Each tick, after `mj_step`: `robot_tick` (numba; called through `robot_tick_table` with one table
+of the tick's arrays, `TickArrays`) checks the food's welds, reads the sensors, runs the controller
+between phase-machine turns (controller.compiled.control_step), writes `ctrl` and the tick's row of
+the log. It hands the tick to Python instead (`WAKE`) when the phase machine must run: its wake
+time (FeedingController.next_wake_s), a capture in flight, a confirmation, the e-stop, a force past
+the safety limit or (waiting for the bite) past the bite threshold. Then `FeedingController.decide`
+(the plain-Python phase machine) has its turn and the compiled tick commands from its state; a
+stop's hold command comes from Python (`apply_command`). The person decides every
 `FeedingSim.person_every_ticks` ticks. The result is the same as calling `controller.step` and
 `robot.step` every tick (tests/test_closed_loop.py holds the two to each other).
 """
