@@ -32,6 +32,10 @@ def load_toml(path: Path | str) -> dict[str, Any]:
         raise DataFileError(f"{path}: file not found") from None
     except tomllib.TOMLDecodeError as e:
         raise DataFileError(f"{path}: malformed TOML: {e}") from None
+    except UnicodeDecodeError as e:
+        raise DataFileError(f"{path}: not UTF-8 text (byte {e.start}): TOML files must be UTF-8") from None
+    except (IsADirectoryError, PermissionError) as e:
+        raise DataFileError(f"{path}: cannot be read as a file: {e.strerror}") from None
 
 
 @functools.lru_cache(maxsize=64)

@@ -195,11 +195,11 @@ def test_run_rejects_bad_values_with_code_2_and_writes_nothing(tmp_path, monkeyp
     (TINY_for(2).replace('"less_reactive"', '"teleport"'), "teleport"),
     (TINY_for(2).replace("repetitions = 1", "repetitions = 0"), "repetitions=0"),
     ("[study\n", "malformed TOML"),
+    (b"[study]\nparticipants = 3 # \xff\xfe\n", "not UTF-8"),
 ])
-@pytest.mark.slow
 def test_run_rejects_a_bad_protocol_file(tmp_path, text, named):
     protocol = tmp_path / "bad.toml"
-    protocol.write_text(text)
+    protocol.write_bytes(text) if isinstance(text, bytes) else protocol.write_text(text)
     out = tmp_path / "study"
     result = run_cli("study", "run", "--out", str(out), "--protocol", str(protocol), "--yes")
     assert result.exit_code == 2, result.output
