@@ -39,6 +39,15 @@ def check_new_output_file(path: Path, option: str = "--out") -> Path:
         _fail(f"{option} {str(path)!r}: cannot create folder {str(parent)!r} ({e.strerror})")
     if not os.access(parent, os.W_OK):
         _fail(f"{option} {str(path)!r}: folder {str(parent)!r} is not writable")
+    from study.recorder import partial_path
+
+    probe = partial_path(path)  # proven writable before anything is simulated
+    try:
+        with open(probe, "wb"):
+            pass
+        probe.unlink()
+    except OSError as e:
+        _fail(f"{option} {str(path)!r}: cannot write a file in {str(parent)!r} ({e.strerror})")
     return path
 
 

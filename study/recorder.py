@@ -97,6 +97,11 @@ class BodyPoses(NamedTuple):
     quat_wxyz: np.ndarray  # (M, K, 4)
 
 
+def partial_path(path: Path) -> Path:
+    """Where a recording is written before it is renamed into place."""
+    return path.with_name(f".{path.name}.partial")
+
+
 def write_trial_mcap(path: Path, *, metadata: dict[str, dict], state: StateBuffer,
                      body_poses: BodyPoses,
                      plans: list[tuple[float, np.ndarray, np.ndarray]], events: list[tuple[float, str, str]],
@@ -104,7 +109,7 @@ def write_trial_mcap(path: Path, *, metadata: dict[str, dict], state: StateBuffe
                      perception: list[dict] | None = None) -> None:
     """Write the trial file atomically. `metadata` maps record names to JSON-able dicts."""
     path = Path(path)
-    tmp = path.with_name(f".{path.name}.partial")
+    tmp = partial_path(path)
     with open(tmp, "wb") as f:
         w = Writer(f, compression=CompressionType.ZSTD, chunk_size=4 * 1024 * 1024)
         for name, record in metadata.items():

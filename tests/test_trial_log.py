@@ -70,6 +70,14 @@ def test_cli_rejects_bad_values_with_code_2_and_writes_nothing(tmp_path, args, n
     assert not out.exists() and list(tmp_path.iterdir()) == []
 
 
+def test_cli_refuses_a_folder_it_cannot_write_in_before_simulating():
+    """/proc passes os.access for root, but no file can be made there: found before the trial runs."""
+    result = CliRunner().invoke(app, ["trial", "--out", "/proc/t.mcap"], env={"COLUMNS": "200"})
+    assert result.exit_code == 2, result.output
+    assert "/proc/t.mcap" in result.output and "cannot write a file" in result.output
+    assert "bite" not in result.output  # no timeline: nothing was simulated
+
+
 def test_cli_rejects_unwritable_and_existing_outputs(tmp_path):
     blocker = tmp_path / "file"
     blocker.write_text("keep me")
