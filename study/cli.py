@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import os
+import tempfile
 from pathlib import Path
 
 import typer
@@ -48,6 +49,20 @@ def check_new_output_file(path: Path, option: str = "--out") -> Path:
         probe.unlink()
     except OSError as e:
         _fail(f"{option} {str(path)!r}: cannot write a file in {str(parent)!r} ({e.strerror})")
+    return path
+
+
+def check_output_folder(path: Path, option: str = "--out") -> Path:
+    """An output folder: a folder or a path one can be made at, in which a file can be written."""
+    path = Path(path)
+    if path.exists() and not path.is_dir():
+        _fail(f"{option} {str(path)!r} is a file, not a folder; give a folder for the outputs")
+    try:
+        path.mkdir(parents=True, exist_ok=True)
+        with tempfile.TemporaryFile(dir=path):
+            pass
+    except OSError as e:
+        _fail(f"{option} {str(path)!r}: cannot write in this folder ({e.strerror})")
     return path
 
 
@@ -129,7 +144,7 @@ def analyze(
             _fail(f"--poses {poses} is not allowed; use 1..100000")
         if seed < 0:
             _fail(f"--seed {seed} is not allowed; seeds are integers >= 0")
-        result = run_wrist_study(out, n_poses=poses, seed=seed)
+        result = run_wrist_study(check_output_folder(out), n_poses=poses, seed=seed)
         console.print(result.summary.to_string(index=False))
         console.print(f"wrist study: {poses} poses; report {result.paths['report_md']}")
         return
@@ -138,7 +153,10 @@ def analyze(
     study_dir = Path(target)
     if not study_dir.is_dir():
         _fail(f"study folder {target!r} does not exist; give a folder written by `bitelab study run`, or 'wrist'")
-    report = write_report(study_dir, out)
+    if not any(study_dir.glob("*/session.mcap")):
+        _fail(f"{target!r} is not a study folder: it holds no participant session (P01/session.mcap, ...); "
+              "give a folder written by `bitelab study run`, or 'wrist'")
+    report = write_report(study_dir, check_output_folder(out))
     for name, why in report.logs.skipped:
         console.print(f"[yellow]warning:[/] left out {name}: {why}")
     console.print(f"read {len(report.logs.read)} files in {report.seconds:.1f} s; report: {report.path}")

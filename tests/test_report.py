@@ -62,3 +62,26 @@ def test_corrupt_and_orphan_files_are_named_and_left_out(tiny_study, tmp_path):
 def test_analyze_missing_folder_exits_2(tmp_path):
     result = CliRunner().invoke(app, ["analyze", str(tmp_path / "nope"), "--out", str(tmp_path / "r")], env={"COLUMNS": "200"})
     assert result.exit_code == 2 and "does not exist" in result.output
+
+
+def test_analyze_of_a_folder_that_is_not_a_study_exits_2_and_writes_nothing(tmp_path):
+    (tmp_path / "empty").mkdir()
+    result = CliRunner().invoke(app, ["analyze", str(tmp_path / "empty"), "--out", str(tmp_path / "r")],
+                                env={"COLUMNS": "300"})
+    assert result.exit_code == 2 and "is not a study folder" in result.output, result.output
+    assert not (tmp_path / "r").exists()
+
+
+@pytest.mark.parametrize("target", ["study", "wrist"])
+def test_analyze_refuses_an_output_that_is_a_file_or_cannot_be_written(tmp_path, target):
+    study = tmp_path / "study"
+    (study / "P01").mkdir(parents=True)
+    (study / "P01" / "session.mcap").write_bytes(b"")  # (the output is checked before any log is read)
+    existing = tmp_path / "existing.mcap"
+    existing.write_bytes(b"keep")
+    args = [str(study) if target == "study" else "wrist"]
+    for out, named in ((existing, "is a file, not a folder"), (Path("/proc/rep"), "cannot write in this folder")):
+        result = CliRunner().invoke(app, ["analyze", *args, "--out", str(out), "--poses", "10"], env={"COLUMNS": "300"})
+        assert result.exit_code == 2, result.output
+        assert str(out) in result.output and named in result.output
+    assert existing.read_bytes() == b"keep"
