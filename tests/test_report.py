@@ -83,5 +83,6 @@ def test_analyze_refuses_an_output_that_is_a_file_or_cannot_be_written(tmp_path,
     for out, named in ((existing, "is a file, not a folder"), (Path("/proc/rep"), "cannot write in this folder")):
         result = CliRunner().invoke(app, ["analyze", *args, "--out", str(out), "--poses", "10"], env={"COLUMNS": "300"})
         assert result.exit_code == 2, result.output
-        assert str(out) in result.output and named in result.output
+        flat = "".join(result.output.split())  # the console may wrap a long path
+        assert str(out) in flat and named.replace(" ", "") in flat
     assert existing.read_bytes() == b"keep"
