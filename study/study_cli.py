@@ -113,7 +113,9 @@ def _check_new_study_folder(out: Path) -> None:
     ancestor = out
     while not ancestor.exists():
         ancestor = ancestor.parent
-    if not ancestor.is_dir() or not os.access(ancestor, os.W_OK):
+    if not ancestor.is_dir():
+        fail(f"--out {str(out)!r}: {str(ancestor)!r} is a file, not a folder; give a new folder for the study")
+    if not os.access(ancestor, os.W_OK):
         fail(f"--out {str(out)!r}: folder {str(ancestor)!r} is not writable")
 
 

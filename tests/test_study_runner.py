@@ -190,6 +190,15 @@ def test_run_rejects_bad_values_with_code_2_and_writes_nothing(tmp_path, monkeyp
     assert list(tmp_path.iterdir()) == []
 
 
+def test_run_names_a_file_in_the_out_path_as_a_file(tmp_path):
+    existing = tmp_path / "existing.mcap"
+    existing.write_bytes(b"keep")
+    result = run_cli("study", "run", "--out", str(existing / "s"), "--yes")
+    assert result.exit_code == 2, result.output
+    assert "isafile,notafolder" in "".join(result.output.split())  # (the console may wrap the message)
+    assert existing.read_bytes() == b"keep"
+
+
 @pytest.mark.parametrize("text,named", [
     ("[study]\nparticipants = 3\n", "missing keys"),
     (TINY_for(2).replace('"less_reactive"', '"teleport"'), "teleport"),
