@@ -22,6 +22,12 @@ def _fail(message: str) -> None:
     raise typer.Exit(code=2)
 
 
+def _fail_machine(message: str) -> None:
+    """The machine failed (disk full, permissions changed underway): say what, exit with code 1."""
+    console.print(f"[bold red]error:[/] {message}")
+    raise typer.Exit(code=1)
+
+
 def _check_choice(value: str, allowed: list[str], option: str) -> str:
     if value not in allowed:
         _fail(f"{option} {value!r} is not known; allowed: {', '.join(allowed)}")
@@ -103,7 +109,10 @@ def trial(
     _check_choice(method, sorted(methods), "--method")
     _check_choice(food, sorted(foods), "--food")
     out = check_new_output_file(out)
-    result = run_trial(TrialSpec(method, food, seed), out, methods=methods, foods=foods)
+    try:
+        result = run_trial(TrialSpec(method, food, seed), out, methods=methods, foods=foods)
+    except OSError as e:
+        _fail_machine(f"writing {str(out)!r} failed: {e.strerror or e}; nothing was written")
     print_timeline(result)
     console.print(f"wrote {out}")
 

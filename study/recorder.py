@@ -110,33 +110,37 @@ def write_trial_mcap(path: Path, *, metadata: dict[str, dict], state: StateBuffe
     """Write the trial file atomically. `metadata` maps record names to JSON-able dicts."""
     path = Path(path)
     tmp = partial_path(path)
-    with open(tmp, "wb") as f:
-        w = Writer(f, compression=CompressionType.ZSTD, chunk_size=4 * 1024 * 1024)
-        for name, record in metadata.items():
-            w.add_metadata(name, {k: json.dumps(v, sort_keys=True) for k, v in record.items()})
-        w.add_attachment(create_time=0, log_time=0, name="scene.xml", media_type="application/xml",
-                         data=scene_xml.encode())
-        for name, data in (attachments or {}).items():
-            w.add_attachment(create_time=0, log_time=0, name=name, media_type="application/octet-stream", data=data)
-        _write_state(w, state)
-        for rec in perception or []:
-            _write_perception(w, rec)
-        _write_transforms(w, body_poses)
-        for t_s, p, q in plans:
-            msg = PosesInFrame(timestamp=_ts(t_s), frame_id="world")
-            for pi, qi in zip(p, q):
-                pose = Pose()
-                pose.position.x, pose.position.y, pose.position.z = (float(v) for v in pi)
-                pose.orientation.w, pose.orientation.x, pose.orientation.y, pose.orientation.z = (float(v) for v in qi)
-                msg.poses.append(pose)
-            w.write_message(TOPIC_PLAN, msg, log_time=_ns(t_s), publish_time=_ns(t_s))
-        for t_s, kind, detail in events:
-            level = Log.WARNING if kind in ("safety_stop", "estop", "bite_timeout", "face_failed") else Log.INFO
-            msg = Log(timestamp=_ts(t_s), level=level, message=f"{kind}: {detail}" if detail else kind, name=kind)
-            w.write_message(TOPIC_EVENTS, msg, log_time=_ns(t_s), publish_time=_ns(t_s))
-        _write_json(w, TOPIC_OUTCOME, "bitelab.Outcome", outcome, _ns(float(state.column("t_s")[-1, 0]) if state.n else 0.0))
-        w.finish()
-    os.replace(tmp, path)
+    try:
+        with open(tmp, "wb") as f:
+            w = Writer(f, compression=CompressionType.ZSTD, chunk_size=4 * 1024 * 1024)
+            for name, record in metadata.items():
+                w.add_metadata(name, {k: json.dumps(v, sort_keys=True) for k, v in record.items()})
+            w.add_attachment(create_time=0, log_time=0, name="scene.xml", media_type="application/xml",
+                             data=scene_xml.encode())
+            for name, data in (attachments or {}).items():
+                w.add_attachment(create_time=0, log_time=0, name=name, media_type="application/octet-stream", data=data)
+            _write_state(w, state)
+            for rec in perception or []:
+                _write_perception(w, rec)
+            _write_transforms(w, body_poses)
+            for t_s, p, q in plans:
+                msg = PosesInFrame(timestamp=_ts(t_s), frame_id="world")
+                for pi, qi in zip(p, q):
+                    pose = Pose()
+                    pose.position.x, pose.position.y, pose.position.z = (float(v) for v in pi)
+                    pose.orientation.w, pose.orientation.x, pose.orientation.y, pose.orientation.z = (float(v) for v in qi)
+                    msg.poses.append(pose)
+                w.write_message(TOPIC_PLAN, msg, log_time=_ns(t_s), publish_time=_ns(t_s))
+            for t_s, kind, detail in events:
+                level = Log.WARNING if kind in ("safety_stop", "estop", "bite_timeout", "face_failed") else Log.INFO
+                msg = Log(timestamp=_ts(t_s), level=level, message=f"{kind}: {detail}" if detail else kind, name=kind)
+                w.write_message(TOPIC_EVENTS, msg, log_time=_ns(t_s), publish_time=_ns(t_s))
+            _write_json(w, TOPIC_OUTCOME, "bitelab.Outcome", outcome, _ns(float(state.column("t_s")[-1, 0]) if state.n else 0.0))
+            w.finish()
+        os.replace(tmp, path)
+    except BaseException:
+        tmp.unlink(missing_ok=True)  # a failed write (disk full, interrupted) leaves nothing behind
+        raise
 
 
 def _write_state(w: Writer, state: StateBuffer) -> None:

@@ -78,6 +78,22 @@ def test_cli_refuses_a_folder_it_cannot_write_in_before_simulating():
     assert "bite" not in result.output  # no timeline: nothing was simulated
 
 
+def test_a_full_disk_during_the_write_exits_1_with_a_message_and_leaves_no_partial_file(tmp_path, monkeypatch):
+    import errno
+
+    import study.recorder
+
+    def disk_full(*args, **kwargs):
+        raise OSError(errno.ENOSPC, "No space left on device")
+
+    monkeypatch.setattr(study.recorder, "_write_transforms", disk_full)
+    out = tmp_path / "t.mcap"
+    result = CliRunner().invoke(app, ["trial", "--out", str(out)], env={"COLUMNS": "300"})
+    assert result.exit_code == 1, result.output
+    assert "Nospaceleftondevice" in "".join(result.output.split())  # (the console may wrap the message)
+    assert list(tmp_path.iterdir()) == []  # neither the file nor its partial
+
+
 def test_cli_rejects_unwritable_and_existing_outputs(tmp_path):
     blocker = tmp_path / "file"
     blocker.write_text("keep me")
