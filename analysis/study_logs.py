@@ -71,7 +71,11 @@ def read_study(root: Path) -> StudyLogs:
                 ratings.append({"participant": pid, "method": ans["method"], "head_movement": int(ans["rating"])})
     for orphan in sorted(root.glob("*/trials/*.mcap")):
         if orphan.resolve() not in listed:
-            skipped.append((str(orphan.relative_to(root)), "no session lists this trial (its session is missing or incomplete)"))
+            why = ("not an MCAP file, and no session lists it" if not _has_mcap_magic(orphan)
+                   else "no session lists this trial (its session is missing or incomplete)")
+            skipped.append((str(orphan.relative_to(root)), why))
+    for stray in sorted(root.glob("*.mcap")):  # a study keeps its logs in participant folders only
+        skipped.append((str(stray.relative_to(root)), "not part of the study (logs live in <participant>/)"))
     return StudyLogs(pd.DataFrame(trials), pd.DataFrame(rankings, columns=["participant", "food", "scope", "category", "method", "rank"]),
                      pd.DataFrame(ratings, columns=["participant", "method", "head_movement"]), read, skipped)
 
@@ -85,6 +89,12 @@ def _trial_row(root: Path, path: Path, rec: dict, pid: str, skipped: list, read:
     except Exception as e:  # noqa: BLE001
         skipped.append((rel, f"not a valid trial MCAP ({type(e).__name__}: {e})"))
         return None
+    planned = (rec.get("method"), rec.get("food"), rec.get("seed"))
+    if planned != (spec["method"], spec["food"], spec["seed"]):
+        skipped.append((rel, f"its metadata (method {spec['method']}, food {spec['food']}, seed {spec['seed']}) is not "
+                             f"the session's trial {rec['trial_index']} (method {planned[0]}, food {planned[1]}, "
+                             f"seed {planned[2]})"))
+        return None
     read.append(rel)
     row = {"participant": pid, "trial_index": int(rec["trial_index"]), "food": spec["food"], "method": spec["method"],
            "extra": bool(rec.get("extra", False)), "outcome": outcome["outcome"], "cause": outcome.get("cause", ""),
@@ -92,6 +102,14 @@ def _trial_row(root: Path, path: Path, rec: dict, pid: str, skipped: list, read:
     for k, v in (outcome.get("experience") or {}).items():
         row[k] = np.nan if v is None else float(v)
     return row
+
+
+MCAP_MAGIC = b"\x89MCAP0\r\n"
+
+
+def _has_mcap_magic(path: Path) -> bool:
+    with open(path, "rb") as f:
+        return f.read(len(MCAP_MAGIC)) == MCAP_MAGIC
 
 
 def fork_trajectory(path: Path) -> tuple[np.ndarray, np.ndarray, np.ndarray]:

@@ -59,6 +59,28 @@ def test_corrupt_and_orphan_files_are_named_and_left_out(tiny_study, tmp_path):
     assert len(pd.read_csv(report / "data" / "trials.csv")) == 4
 
 
+@pytest.mark.slow
+def test_swapped_foreign_and_stray_files_are_named_with_their_reason(tiny_study, tmp_path):
+    study = tmp_path / "copy"
+    shutil.copytree(tiny_study, study)
+    first, second = sorted(study.glob("P01/trials/*.mcap"))[:2]
+    a, b = first.read_bytes(), second.read_bytes()
+    first.write_bytes(b)  # two trials' files swapped: the names are the plan's, the contents are not
+    second.write_bytes(a)
+    (study / "P01" / "trials" / "x.mcap").write_bytes(b"not a log at all")
+    (study / "stray.mcap").write_bytes(a)
+    report = tmp_path / "report"
+    result = CliRunner().invoke(app, ["analyze", str(study), "--out", str(report)], env={"COLUMNS": "300"})
+    assert result.exit_code == 0, result.output
+    text = (report / "report.md").read_text()
+    for swapped in (first, second):
+        assert f"P01/trials/{swapped.name}" in text
+    assert text.count("is not the session's trial") == 2
+    assert "P01/trials/x.mcap` | not an MCAP file" in text
+    assert "stray.mcap` | not part of the study" in text
+    assert len(pd.read_csv(report / "data" / "trials.csv")) == 3  # the five trials less the two swapped
+
+
 def test_analyze_missing_folder_exits_2(tmp_path):
     result = CliRunner().invoke(app, ["analyze", str(tmp_path / "nope"), "--out", str(tmp_path / "r")], env={"COLUMNS": "200"})
     assert result.exit_code == 2 and "does not exist" in result.output
