@@ -12,6 +12,7 @@ from analysis import figures, tables
 from analysis.paper_reference import load_paper_reference
 from analysis.stats import ANOVA_ON_RANKS_NOTE
 from analysis.study_logs import StudyLogs, fork_trajectory, read_study
+from study.log_reader import LogFileError
 from sim.food import load_foods
 
 TRAJECTORY_METHODS = ("less_reactive", "more_reactive", "ours")
@@ -28,10 +29,11 @@ def foods_frame() -> pd.DataFrame:
                          for f in load_foods().values()])
 
 
-def write_report(study_dir: Path, out_dir: Path) -> Report:
-    """Read the study's MCAP files, write tidy CSVs, tables, figures and report.md into `out_dir`."""
+def write_report(study_dir: Path, out_dir: Path, verify: bool = False) -> Report:
+    """Read the study's MCAP files, write tidy CSVs, tables, figures and report.md into `out_dir`;
+    `verify`: check every byte of every file first (damaged files are named and left out)."""
     t0 = time.perf_counter()
-    logs = read_study(study_dir)
+    logs = read_study(study_dir, verify=verify)
     out_dir = Path(out_dir)
     (out_dir / "data").mkdir(parents=True, exist_ok=True)
     logs.trials.to_csv(out_dir / "data" / "trials.csv", index=False)
@@ -55,18 +57,22 @@ def write_report(study_dir: Path, out_dir: Path) -> Report:
                              foods=foods_frame())
     reference = load_paper_reference()
     written = tables.write_tables(study, out_dir / "tables", reference)
-    trajectories = {}
-    for method in TRAJECTORY_METHODS:
-        rows = counted[(counted["method"] == method) & (counted["outcome"] == "success")]
-        if len(rows):
-            trajectories[method] = fork_trajectory(Path(study_dir) / rows.iloc[0]["file"])
+    trajectories, figure_notes = {}, []
+    for method in TRAJECTORY_METHODS:  # the first successful trial of each that reads back whole
+        for file in counted[(counted["method"] == method) & (counted["outcome"] == "success")]["file"]:
+            try:
+                trajectories[method] = fork_trajectory(Path(study_dir) / file)
+                break
+            except LogFileError as e:
+                figure_notes.append((file, f"left out of the trajectory figure: damaged: {e.problem}"))
+    logs.skipped.extend(figure_notes)
     figs = figures.write_figures(study, out_dir / "figures", trajectories=trajectories or None, reference=reference)
     for table in tables.study_tables(study, reference):
         lines += [f"## {table.name.replace('_', ' ').capitalize()}", "", tables.to_markdown(table), ""]
         paths = written.get(table.name, {})
         if paths:
             lines += ["Files: " + ", ".join(f"[{s}]({Path(p).relative_to(out_dir)})" for s, p in paths.items()), ""]
-    lines += ["## Figures", ""]
+    lines += ["## Figures", ""] + [f"- `{f}`: {why}" for f, why in figure_notes] + ([""] if figure_notes else [])
     for name, (png, _pdf) in figs.items():
         lines += [f"### {name.replace('_', ' ')}", "", f"![{name}]({Path(png).relative_to(out_dir)})", ""]
     lines += ["## A note on the statistics", "", ANOVA_ON_RANKS_NOTE, ""]

@@ -15,6 +15,7 @@ import numpy as np
 import pandas as pd
 from mcap.reader import make_reader
 
+from study.log_reader import LogFileError, read_state, verify_log
 from study.log_schema import TOPIC_STATE, decoder_factories
 
 SESSION_FILE = "session.mcap"
@@ -38,8 +39,10 @@ def _read_json_topics(path: Path, topics: set[str]) -> tuple[dict, dict[str, lis
     return metadata, out
 
 
-def read_study(root: Path) -> StudyLogs:
-    """Read every session and trial file under `root`."""
+def read_study(root: Path, verify: bool = False) -> StudyLogs:
+    """Read every session and trial file under `root`; with `verify`, check every byte of each
+    (study.log_reader.verify_log) and leave out, named, any that is damaged anywhere (without it,
+    the parts read are checked: metadata, the outcome's chunk)."""
     root = Path(root)
     if not root.is_dir():
         raise FileNotFoundError(f"study folder {str(root)!r} does not exist")
@@ -48,6 +51,8 @@ def read_study(root: Path) -> StudyLogs:
     for session in sorted(root.glob(f"*/{SESSION_FILE}")):
         rel = str(session.relative_to(root))
         try:
+            if verify:
+                verify_log(session)
             _, msgs = _read_json_topics(session, {"/session/trials", "/session/answers", "/session/status"})
         except Exception as e:  # noqa: BLE001 - any reader failure means the file is unusable
             skipped.append((rel, f"not a valid MCAP ({type(e).__name__}: {e})"))
@@ -59,7 +64,7 @@ def read_study(root: Path) -> StudyLogs:
             if not trial_path.exists():
                 trial_path = session.parent / "trials" / Path(rec["file"]).name
             listed.add(trial_path.resolve())
-            row = _trial_row(root, trial_path, rec, pid, skipped, read)
+            row = _trial_row(root, trial_path, rec, pid, skipped, read, verify)
             if row is not None:
                 trials.append(row)
         for ans in msgs["/session/answers"]:
@@ -80,8 +85,14 @@ def read_study(root: Path) -> StudyLogs:
                      pd.DataFrame(ratings, columns=["participant", "method", "head_movement"]), read, skipped)
 
 
-def _trial_row(root: Path, path: Path, rec: dict, pid: str, skipped: list, read: list) -> dict | None:
+def _trial_row(root: Path, path: Path, rec: dict, pid: str, skipped: list, read: list, verify: bool) -> dict | None:
     rel = str(path.relative_to(root)) if path.is_relative_to(root) else str(path)
+    if verify:
+        try:
+            verify_log(path)
+        except LogFileError as e:
+            skipped.append((rel, f"damaged: {e.problem}"))
+            return None
     try:
         metadata, msgs = _read_json_topics(path, {"/outcome"})
         outcome = msgs["/outcome"][0]
@@ -113,12 +124,7 @@ def _has_mcap_magic(path: Path) -> bool:
 
 
 def fork_trajectory(path: Path) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """(t_s (N,), planned (N, 3), actual (N, 3)) fork-tip positions of one trial."""
-    t, planned, actual = [], [], []
-    with open(path, "rb") as f:
-        reader = make_reader(f, decoder_factories=decoder_factories())
-        for _, _, _, block in reader.iter_decoded_messages(topics=[TOPIC_STATE]):
-            t.extend(block.t_s)
-            planned.extend(block.p_fork_desired_m)
-            actual.extend(block.p_fork_m)
-    return np.asarray(t), np.asarray(planned).reshape(-1, 3), np.asarray(actual).reshape(-1, 3)
+    """(t_s (N,), planned (N, 3), actual (N, 3)) fork-tip positions of one trial; a damaged file
+    raises study.log_reader.LogFileError naming it (its chunks' CRCs are checked)."""
+    state = read_state(path)
+    return state["t_s"][:, 0].astype(float), state["p_fork_desired_m"].astype(float), state["p_fork_m"].astype(float)

@@ -144,6 +144,7 @@ def analyze(
     out: Path = typer.Option(..., help="Folder for the report, tables and figures."),
     poses: int = typer.Option(10_000, help="wrist: number of sampled feeding tool poses (1..100000)."),
     seed: int = typer.Option(0, help="wrist: seed of the pose sampler (>= 0)."),
+    verify: bool = typer.Option(False, "--verify", help="Check every byte of every log file (CRCs of all chunks, attachments and sections) before reading; damaged files are named and left out."),
 ) -> None:
     """Regenerate the paper's results from a study's logs, or run the wrist study (`analyze wrist`)."""
     if target == "wrist":
@@ -165,7 +166,7 @@ def analyze(
     if not any(study_dir.glob("*/session.mcap")):
         _fail(f"{target!r} is not a study folder: it holds no participant session (P01/session.mcap, ...); "
               "give a folder written by `bitelab study run`, or 'wrist'")
-    report = write_report(study_dir, check_output_folder(out))
+    report = write_report(study_dir, check_output_folder(out), verify=verify)
     for name, why in report.logs.skipped:
         console.print(f"[yellow]warning:[/] left out {name}: {why}")
     console.print(f"read {len(report.logs.read)} files in {report.seconds:.1f} s; report: {report.path}")

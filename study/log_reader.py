@@ -283,6 +283,39 @@ def read_trial_info(path: Path | str) -> TrialInfo:
         return _info(r)
 
 
+def verify_log(path: Path | str) -> None:
+    """Check every byte of an MCAP log: its structure, every chunk's and attachment's CRC, the data
+    section's and the summary's CRCs; raise LogFileError naming what is damaged."""
+    path = Path(path)
+    _check_file(path)
+    with _Reader(path) as r:
+        r._check_attachment_crcs()
+        for _ in r.iter_raw():
+            pass
+    _check_section_crcs(path)
+
+
+FOOTER_BYTES = 1 + 8 + 8 + 8 + 4  # opcode, length, summary_start, summary_offset_start, summary_crc
+DATA_END_BYTES = 1 + 8 + 4  # opcode, length, data_section_crc
+OP_DATA_END = 0x0F
+
+
+def _check_section_crcs(path: Path) -> None:
+    """The CRCs a writer may put in DataEnd (the data section, from the magic on) and in the footer
+    (the summary section); 0 means none was written."""
+    data = path.read_bytes()
+    footer = len(data) - len(MCAP_MAGIC) - FOOTER_BYTES
+    summary_start, _, summary_crc = struct.unpack("<QQI", data[footer + 9:footer + FOOTER_BYTES])
+    data_end = (summary_start or footer) - DATA_END_BYTES
+    if data_end < len(MCAP_MAGIC) or data[data_end] != OP_DATA_END:
+        raise LogFileError(path, "is corrupt: its data section does not end where the footer says")
+    (data_crc,) = struct.unpack("<I", data[data_end + 9:data_end + DATA_END_BYTES])
+    if data_crc != 0 and zlib.crc32(data[:data_end]) != data_crc:
+        raise LogFileError(path, "is corrupt: its data section fails its CRC check")
+    if summary_start and summary_crc != 0 and zlib.crc32(data[summary_start:footer + 1 + 8 + 8 + 8]) != summary_crc:
+        raise LogFileError(path, "is corrupt: its summary section fails its CRC check")
+
+
 # ------------------------------------------------------------------------------------------- state
 
 

@@ -287,8 +287,14 @@ def inspect_trial_file(path: Path) -> tuple[str, dict | None]:
     """("missing" | "corrupt" | "valid", {"spec", "outcome"} metadata of a valid file)."""
     from mcap.reader import make_reader
 
+    from study.log_reader import LogFileError, verify_log
+
     if not path.exists():
         return "missing", None
+    try:
+        verify_log(path)  # every byte: chunks, attachments (scene.xml, the face), sections
+    except LogFileError:
+        return "corrupt", None
     try:
         with open(path, "rb") as f:
             reader = make_reader(f, validate_crcs=True)

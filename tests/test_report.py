@@ -81,6 +81,25 @@ def test_swapped_foreign_and_stray_files_are_named_with_their_reason(tiny_study,
     assert len(pd.read_csv(report / "data" / "trials.csv")) == 3  # the five trials less the two swapped
 
 
+@pytest.mark.slow
+def test_analyze_verify_names_damage_in_a_part_the_report_does_not_read(tiny_study, tmp_path):
+    study = tmp_path / "copy"
+    shutil.copytree(tiny_study, study)
+    damaged = sorted(study.glob("P01/trials/*.mcap"))[0]
+    data = bytearray(damaged.read_bytes())
+    data[1_000_000] ^= 0x01  # in the first chunk: the 1 kHz state, not the outcome the tables need
+    damaged.write_bytes(bytes(data))
+    quick = CliRunner().invoke(app, ["analyze", str(study), "--out", str(tmp_path / "quick")], env={"COLUMNS": "300"})
+    assert quick.exit_code == 0, quick.output  # its outcome reads back; what the report reads of the rest is checked
+    assert len(pd.read_csv(tmp_path / "quick" / "data" / "trials.csv")) == 5
+    full = CliRunner().invoke(app, ["analyze", str(study), "--out", str(tmp_path / "full"), "--verify"],
+                              env={"COLUMNS": "300"})
+    assert full.exit_code == 0, full.output
+    text = (tmp_path / "full" / "report.md").read_text()
+    assert f"P01/trials/{damaged.name}` | damaged:" in text and "crc validation failed" in text.lower()
+    assert len(pd.read_csv(tmp_path / "full" / "data" / "trials.csv")) == 4
+
+
 def test_analyze_missing_folder_exits_2(tmp_path):
     result = CliRunner().invoke(app, ["analyze", str(tmp_path / "nope"), "--out", str(tmp_path / "r")], env={"COLUMNS": "200"})
     assert result.exit_code == 2 and "does not exist" in result.output

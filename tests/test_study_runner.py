@@ -5,6 +5,7 @@ bad input exits with code 2 and writes nothing."""
 
 import os
 import re
+import shutil
 import signal
 import subprocess
 import sys
@@ -118,6 +119,21 @@ def test_a_killed_study_resumes_to_the_same_files_as_a_straight_run(straight, tm
     again = run_cli("study", "run", "--out", str(out), "--yes")
     assert again.exit_code == 2 and "already holds a study" in again.output
     assert files(out) == resumed
+
+
+@pytest.mark.slow
+def test_resume_finds_a_byte_flipped_in_an_attachment_and_runs_that_trial_again(straight, tmp_path):
+    out = tmp_path / "copy"
+    shutil.copytree(straight, out)
+    first = sorted((out / "P01" / "trials").glob("*.mcap"))[0]
+    data = bytearray(first.read_bytes())
+    data[data.find(b"<mujoco") + 500] ^= 0x01  # inside the scene.xml attachment: no chunk holds it
+    first.write_bytes(bytes(data))
+    result = run_cli("study", "resume", str(out), "--yes")
+    assert result.exit_code == 0, result.output
+    resumed = files(out)
+    assert sorted(k for k in resumed if ".corrupt" in k) == [f"P01/trials/{first.name}.corrupt"]
+    assert {k: v for k, v in resumed.items() if ".corrupt" not in k} == files(straight)
 
 
 @pytest.mark.slow
