@@ -573,16 +573,23 @@ def run_participant(study: Study, pid: str, *, confirm: ConfirmFn = confirm_all,
 
 
 # --------------------------------------------------------------------------------- the study
-def participant_progress(study: Study, pid: str) -> tuple[int, int]:
-    """(trials recorded in the journal, trials planned) without checking the files."""
-    path = study.participant_dir(pid) / JOURNAL_FILE
-    done = 0
+def participant_progress(study: Study, pid: str, check_files: bool = False) -> tuple[set[int], int]:
+    """(indices of the trials recorded in the journal, trials planned); with `check_files`, only
+    those whose trial file is there and reads back whole (the others will run again)."""
+    pdir = study.participant_dir(pid)
+    path = pdir / JOURNAL_FILE
+    done: set[int] = set()
     if path.exists():
         for line in path.read_bytes().splitlines():
             try:
-                done += json.loads(line).get("kind") == "trial"
+                record = json.loads(line)
             except ValueError:
-                pass
+                continue
+            if record.get("kind") != "trial":
+                continue
+            if check_files and inspect_trial_file(pdir / record["file"])[0] != "valid":
+                continue
+            done.add(int(record["trial_index"]))
     return done, len(study.plan.participant(pid).trials)
 
 

@@ -123,8 +123,9 @@ def _check_new_study_folder(out: Path) -> None:
 class _Reporter:
     """Trial progress: a live bar when nobody is asked anything, else one line per trial."""
 
-    def __init__(self, done: int, total: int, live: bool):
-        self.done, self.total, self.live = done, total, live
+    def __init__(self, done: set[tuple[str, int]], total: int, live: bool):
+        """done: the (participant, trial index) already recorded with a sound file."""
+        self._done, self.total, self.live = set(done), total, live
         self._t0 = time.perf_counter()
         self._ran = 0
         self._progress = None
@@ -144,6 +145,10 @@ class _Reporter:
             self._task = self._progress.add_task("trials", total=self.total, completed=self.done)
         return self
 
+    @property
+    def done(self) -> int:
+        return len(self._done)
+
     def __exit__(self, *exc):
         if self._progress is not None:
             self._progress.stop()
@@ -153,7 +158,7 @@ class _Reporter:
         self.activity = self.activity or event.get("event") in ("trial", "questionnaire")
         if event.get("event") != "trial":
             return
-        self.done += 1
+        self._done.add((event.get("participant"), event.get("trial_index")))  # a trial run again counts once
         self._ran += bool(event.get("ran"))
         if self._progress is not None:
             self._progress.update(self._task, completed=self.done)
@@ -198,8 +203,9 @@ def _execute(study, pids: list[str], *, jobs: int, yes: bool, view: bool = False
     console, fail = _ui()
     for w in study.warnings:
         console.print(f"[yellow]warning:[/] {w}")
-    counts = [participant_progress(study, pid) for pid in pids]
-    done, total = sum(c[0] for c in counts), sum(c[1] for c in counts)
+    counts = {pid: participant_progress(study, pid, check_files=True) for pid in pids}
+    done_trials = {(pid, index) for pid, (indices, _) in counts.items() for index in indices}
+    done, total = len(done_trials), sum(n for _, n in counts.values())
     human = study.mode == "human"
     console.print(f"study {study.root}: {len(pids)} participant(s), {total} trials ({total - done} to run), "
                   f"seed {study.seed}, {study.mode} participants, {jobs} job(s)", highlight=False)
@@ -225,7 +231,7 @@ def _execute(study, pids: list[str], *, jobs: int, yes: bool, view: bool = False
         except RuntimeError as e:
             fail(f"--view: no rerun viewer could start ({e})")
     try:
-        with _Reporter(done, total, live=yes and not human) as reporter:
+        with _Reporter(done_trials, total, live=yes and not human) as reporter:
             def on_event(event: dict) -> None:
                 reporter(event)
                 if viewer is not None and event.get("event") == "trial" and event.get("ran"):
