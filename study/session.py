@@ -585,11 +585,15 @@ def participant_progress(study: Study, pid: str, check_files: bool = False) -> t
                 record = json.loads(line)
             except ValueError:
                 continue
-            if record.get("kind") != "trial":
-                continue
-            if check_files and inspect_trial_file(pdir / record["file"])[0] != "valid":
-                continue
-            done.add(int(record["trial_index"]))
+            if record.get("kind") != "trial" or not isinstance(record.get("trial_index"), int):
+                continue  # (a malformed record is refused, with its reason, when the participant runs)
+            if check_files:
+                file = record.get("file")
+                path = pdir / file if isinstance(file, str) else None
+                if path is None or not path.resolve().is_relative_to(pdir.resolve()) or \
+                        inspect_trial_file(path)[0] != "valid":
+                    continue
+            done.add(record["trial_index"])
     return done, len(study.plan.participant(pid).trials)
 
 
