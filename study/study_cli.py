@@ -245,8 +245,9 @@ def _execute(study, pids: list[str], *, jobs: int, yes: bool, view: bool = False
         raise typer.Exit(code=130)
     except DataFileError as e:
         fail(str(e))
-    except RuntimeError as e:  # the simulation could not run (e.g. no OpenGL for the cameras)
-        console.print(f"[bold red]error:[/] {e}", highlight=False)
+    except (RuntimeError, OSError) as e:  # the simulation could not run (no OpenGL), or the disk failed
+        message = f"{e.strerror}: {e.filename or study.root}" if isinstance(e, OSError) and e.strerror else str(e)
+        console.print(f"[bold red]error:[/] {message}", highlight=False)
         console.print(f"what finished is saved in {study.root}; continue with `bitelab study resume {study.root}`",
                       highlight=False)
         raise typer.Exit(code=1)

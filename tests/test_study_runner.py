@@ -218,6 +218,24 @@ def test_run_names_a_file_in_the_out_path_as_a_file(tmp_path):
     assert existing.read_bytes() == b"keep"
 
 
+@pytest.mark.slow
+def test_a_full_disk_during_a_study_exits_1_saying_how_to_resume(tmp_path, monkeypatch):
+    import errno
+
+    import study.recorder
+
+    def disk_full(*args, **kwargs):
+        raise OSError(errno.ENOSPC, "No space left on device")
+
+    monkeypatch.setattr(study.recorder, "_write_transforms", disk_full)
+    out = tmp_path / "study"
+    result = run_cli("study", "run", "--out", str(out), "--protocol", str(tiny_protocol(tmp_path)), "--yes")
+    assert result.exit_code == 1, result.output
+    flat = "".join(result.output.split())
+    assert "Nospaceleftondevice" in flat and "bitelabstudyresume" in flat
+    assert not list(out.glob("*/trials/*"))  # no trial file, no partial file
+
+
 @pytest.mark.parametrize("text,named", [
     ("[study]\nparticipants = 3\n", "missing keys"),
     (TINY_for(2).replace('"less_reactive"', '"teleport"'), "teleport"),
