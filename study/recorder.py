@@ -23,7 +23,8 @@ from foxglove_schemas_protobuf.Pose_pb2 import Pose
 from foxglove_schemas_protobuf.PosesInFrame_pb2 import PosesInFrame
 from google.protobuf.timestamp_pb2 import Timestamp
 from mcap.writer import CompressionType
-from mcap_protobuf.writer import Writer
+from mcap.writer import Writer as McapWriter
+from mcap_protobuf.schema import register_schema
 
 from study.log_schema import (STATE_FIELDS, TOPIC_EVENTS, TOPIC_FACE, TOPIC_OUTCOME, TOPIC_PLAN, TOPIC_SCAN_IMAGE,
                               TOPIC_SCAN_POINTS, TOPIC_SCAN_RESULT, TOPIC_STATE, TOPIC_TF, TOPIC_WRIST_IMAGE,
@@ -97,6 +98,43 @@ class BodyPoses(NamedTuple):
     quat_wxyz: np.ndarray  # (M, K, 4)
 
 
+class Writer:
+    """One MCAP writer for a log's protobuf and JSON channels, with CRCs on every chunk, every
+    attachment and the whole data section (so a reader can tell a damaged byte anywhere)."""
+
+    def __init__(self, f, chunk_size: int = 4 * 1024 * 1024):
+        self._mcap = McapWriter(f, chunk_size=chunk_size, compression=CompressionType.ZSTD, enable_crcs=True,
+                                enable_data_crcs=True)
+        self._mcap.start(profile="", library="bitelab")
+        self._channels: dict[str, int] = {}
+
+    def write_message(self, topic: str, message, log_time: int, publish_time: int) -> None:
+        """A protobuf message (or protobuf_wire.encoded bytes); the schema is registered on first use."""
+        if topic not in self._channels:
+            schema_id = register_schema(self._mcap, type(message))
+            self._channels[topic] = self._mcap.register_channel(topic=topic, message_encoding="protobuf",
+                                                                schema_id=schema_id)
+        self._mcap.add_message(channel_id=self._channels[topic], log_time=log_time, publish_time=publish_time,
+                               data=message.SerializeToString())
+
+    def write_json(self, topic: str, schema_name: str, payload: dict, log_time: int) -> None:
+        if topic not in self._channels:
+            schema_id = self._mcap.register_schema(name=schema_name, encoding="jsonschema",
+                                                   data=json.dumps({"type": "object"}).encode())
+            self._channels[topic] = self._mcap.register_channel(topic=topic, message_encoding="json", schema_id=schema_id)
+        self._mcap.add_message(channel_id=self._channels[topic], log_time=log_time, publish_time=log_time,
+                               data=json.dumps(_jsonable(payload), sort_keys=True).encode())
+
+    def add_metadata(self, name: str, data: dict[str, str]) -> None:
+        self._mcap.add_metadata(name, data)
+
+    def add_attachment(self, *, name: str, media_type: str, data: bytes) -> None:
+        self._mcap.add_attachment(create_time=0, log_time=0, name=name, media_type=media_type, data=data)
+
+    def finish(self) -> None:
+        self._mcap.finish()
+
+
 def partial_path(path: Path) -> Path:
     """Where a recording is written before it is renamed into place."""
     return path.with_name(f".{path.name}.partial")
@@ -112,13 +150,12 @@ def write_trial_mcap(path: Path, *, metadata: dict[str, dict], state: StateBuffe
     tmp = partial_path(path)
     try:
         with open(tmp, "wb") as f:
-            w = Writer(f, compression=CompressionType.ZSTD, chunk_size=4 * 1024 * 1024)
+            w = Writer(f)
             for name, record in metadata.items():
                 w.add_metadata(name, {k: json.dumps(v, sort_keys=True) for k, v in record.items()})
-            w.add_attachment(create_time=0, log_time=0, name="scene.xml", media_type="application/xml",
-                             data=scene_xml.encode())
+            w.add_attachment(name="scene.xml", media_type="application/xml", data=scene_xml.encode())
             for name, data in (attachments or {}).items():
-                w.add_attachment(create_time=0, log_time=0, name=name, media_type="application/octet-stream", data=data)
+                w.add_attachment(name=name, media_type="application/octet-stream", data=data)
             _write_state(w, state)
             for rec in perception or []:
                 _write_perception(w, rec)
@@ -135,7 +172,7 @@ def write_trial_mcap(path: Path, *, metadata: dict[str, dict], state: StateBuffe
                 level = Log.WARNING if kind in ("safety_stop", "estop", "bite_timeout", "face_failed") else Log.INFO
                 msg = Log(timestamp=_ts(t_s), level=level, message=f"{kind}: {detail}" if detail else kind, name=kind)
                 w.write_message(TOPIC_EVENTS, msg, log_time=_ns(t_s), publish_time=_ns(t_s))
-            _write_json(w, TOPIC_OUTCOME, "bitelab.Outcome", outcome, _ns(float(state.column("t_s")[-1, 0]) if state.n else 0.0))
+            w.write_json(TOPIC_OUTCOME, "bitelab.Outcome", outcome, _ns(float(state.column("t_s")[-1, 0]) if state.n else 0.0))
             w.finish()
         os.replace(tmp, path)
     except BaseException:
@@ -155,18 +192,6 @@ def _write_transforms(w: Writer, body_poses: BodyPoses) -> None:
                                        body_poses.quat_wxyz)
     for t_s, data in zip(body_poses.t_s, messages):
         w.write_message(TOPIC_TF, encoded(FrameTransforms, data), log_time=_ns(t_s), publish_time=_ns(t_s))
-
-
-def _write_json(w: Writer, topic: str, schema_name: str, payload: dict, log_time: int) -> None:
-    raw = w._writer  # the JSON channel goes through the underlying mcap writer
-    if getattr(w, "_bitelab_json", None) is None:
-        w._bitelab_json = {}  # topic -> channel id of this file's JSON channels
-    if topic not in w._bitelab_json:
-        schema_id = raw.register_schema(name=schema_name, encoding="jsonschema",
-                                        data=json.dumps({"type": "object"}).encode())
-        w._bitelab_json[topic] = raw.register_channel(topic=topic, message_encoding="json", schema_id=schema_id)
-    raw.add_message(channel_id=w._bitelab_json[topic], log_time=log_time, publish_time=log_time,
-                    data=json.dumps(_jsonable(payload), sort_keys=True).encode())
 
 
 def _jsonable(value):
@@ -216,6 +241,6 @@ def _write_perception(w: Writer, rec: dict) -> None:
             cloud.fields.append(PackedElementField(name=axis, offset=4 * i, type=PackedElementField.FLOAT32))
         w.write_message(TOPIC_SCAN_POINTS, cloud, log_time=t_ns, publish_time=t_ns)
         summary["n_points"] = int(len(pts))
-        _write_json(w, TOPIC_SCAN_RESULT, "bitelab.ScanResult", summary, t_ns)
+        w.write_json(TOPIC_SCAN_RESULT, "bitelab.ScanResult", summary, t_ns)
     else:
-        _write_json(w, TOPIC_FACE, "bitelab.FaceDetection", summary, t_ns)
+        w.write_json(TOPIC_FACE, "bitelab.FaceDetection", summary, t_ns)

@@ -1,0 +1,105 @@
+"""Property tests (hypothesis): damaged log files are detected and named, or provably harmless;
+random protocol files never produce a traceback. Fixed example budgets, derandomized (same examples
+every run), in the fast tier."""
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
+
+from bitelab_data import DataFileError
+from study.log_reader import LogFileError, read_trial, verify_log
+from study.log_schema import STATE_FIELDS
+from study.protocol import load_protocol
+from study.recorder import BodyPoses, StateBuffer, write_trial_mcap
+
+FUZZ = settings(max_examples=150, deadline=None, derandomize=True,
+                suppress_health_check=[HealthCheck.function_scoped_fixture])
+
+
+@pytest.fixture(scope="module")
+def small_trial(tmp_path_factory) -> bytes:
+    """A synthetic trial file of ~30 kB: 150 ticks of state, transforms, an event, the outcome, attachments."""
+    rng = np.random.default_rng(11)
+    buf = StateBuffer(capacity=150)
+    for i in range(150):
+        cols, k = buf.next_row()
+        for name, typ, width, _ in STATE_FIELDS:
+            cols[name][k] = i * 1e-3 if name == "t_s" else (rng.integers(0, 2, width) if typ == "uint32"
+                                                            else rng.normal(0, 1, width))
+        buf.commit()
+    times = np.array([0.0, 0.033, 0.066])
+    poses = BodyPoses(("fork",), times, rng.normal(size=(3, 1, 3)), np.tile([1.0, 0, 0, 0], (3, 1, 1)))
+    trial = {"schema_version": "1", "spec": {"method": "ours", "food": "tofu", "seed": 1, "participant_seed": None},
+             "phases": ["confirm_scan"], "timestep_s": 0.001, "method": {}, "food": {}, "person": {},
+             "controller": {}, "perception": "ground_truth"}
+    outcome = {"outcome": "success", "cause": "", "duration_s": 0.149}
+    path = tmp_path_factory.mktemp("fuzz") / "small.mcap"
+    write_trial_mcap(path, metadata={"bitelab.trial": trial, "bitelab.outcome": outcome}, state=buf, body_poses=poses,
+                     plans=[], events=[(0.1, "tare", "")], outcome=outcome, scene_xml="<mujoco>" + "x" * 2000 + "</mujoco>",
+                     attachments={"face.png": bytes(range(256)) * 4})
+    return path.read_bytes()
+
+
+def _content(path: Path):
+    log = read_trial(path)
+    return ({k: v.tobytes() for k, v in log.state.items()}, log.trial, log.outcome,
+            [(e.t_s, e.kind, e.detail) for e in log.events], log.attachments)
+
+
+def _detected_or_harmless(path: Path, original) -> str:
+    try:
+        verify_log(path)
+        content = _content(path)
+    except LogFileError as e:
+        assert str(path) in str(e)  # named
+        return "detected"
+    assert content == original  # not detected: then nothing a reader gets has changed
+    return "harmless"
+
+
+@FUZZ
+@given(data=st.data())
+def test_a_flipped_byte_is_detected_or_harmless(small_trial, tmp_path, data):
+    offset = data.draw(st.integers(0, len(small_trial) - 1))
+    mask = data.draw(st.integers(1, 255))
+    original_path = tmp_path / "original.mcap"
+    original_path.write_bytes(small_trial)
+    damaged = bytearray(small_trial)
+    damaged[offset] ^= mask
+    path = tmp_path / "damaged.mcap"
+    path.write_bytes(bytes(damaged))
+    _detected_or_harmless(path, _content(original_path))
+
+
+@FUZZ
+@given(data=st.data())
+def test_a_truncated_or_duplicated_stretch_is_detected_or_harmless(small_trial, tmp_path, data):
+    start = data.draw(st.integers(0, len(small_trial) - 1))
+    original_path = tmp_path / "original.mcap"
+    original_path.write_bytes(small_trial)
+    path = tmp_path / "damaged.mcap"
+    if data.draw(st.booleans()):
+        path.write_bytes(small_trial[:start])
+        with pytest.raises(LogFileError):  # a cut file never passes
+            verify_log(path)
+        return
+    length = data.draw(st.integers(1, 64))
+    path.write_bytes(small_trial[:start] + small_trial[start:start + length] + small_trial[start:])
+    _detected_or_harmless(path, _content(original_path))
+
+
+@FUZZ
+@given(text=st.one_of(st.text(max_size=300), st.binary(max_size=300).map(lambda b: b.decode("latin-1")),
+                      st.sampled_from(["[study]\nparticipants = 3\n", "[study]\nparticipants = -1\nfoods_per_participant = 1\n",
+                                       "[study\n", "x = 1\n[[questionnaire]]\n"])),
+       raw=st.booleans())
+def test_a_random_protocol_file_is_accepted_or_refused_with_a_message(tmp_path, text, raw):
+    path = tmp_path / "protocol.toml"
+    path.write_bytes(text.encode("latin-1", errors="replace") if raw else text.encode("utf-8", errors="surrogatepass"))
+    try:
+        load_protocol(path)
+    except DataFileError as e:
+        assert str(path) in str(e) or "protocol" in str(e).lower() or "study" in str(e).lower()
