@@ -100,11 +100,12 @@ def _trial_row(root: Path, path: Path, rec: dict, pid: str, skipped: list, read:
     except Exception as e:  # noqa: BLE001
         skipped.append((rel, f"not a valid trial MCAP ({type(e).__name__}: {e})"))
         return None
-    planned = (rec.get("method"), rec.get("food"), rec.get("seed"))
-    if planned != (spec["method"], spec["food"], spec["seed"]):
-        skipped.append((rel, f"its metadata (method {spec['method']}, food {spec['food']}, seed {spec['seed']}) is not "
-                             f"the session's trial {rec['trial_index']} (method {planned[0]}, food {planned[1]}, "
-                             f"seed {planned[2]})"))
+    planned = (rec.get("method"), rec.get("food"), rec.get("seed"), rec.get("person_seed"))
+    recorded = (spec["method"], spec["food"], spec["seed"], spec.get("participant_seed"))
+    if planned != recorded:
+        skipped.append((rel, f"its metadata (method {recorded[0]}, food {recorded[1]}, seed {recorded[2]}, person "
+                             f"seed {recorded[3]}) is not the session's trial {rec['trial_index']} (method "
+                             f"{planned[0]}, food {planned[1]}, seed {planned[2]}, person seed {planned[3]})"))
         return None
     read.append(rel)
     row = {"participant": pid, "trial_index": int(rec["trial_index"]), "food": spec["food"], "method": spec["method"],

@@ -103,3 +103,16 @@ def test_a_random_protocol_file_is_accepted_or_refused_with_a_message(tmp_path, 
         load_protocol(path)
     except DataFileError as e:
         assert str(path) in str(e) or "protocol" in str(e).lower() or "study" in str(e).lower()
+
+
+@settings(max_examples=40, deadline=None, derandomize=True)
+@given(participants=st.one_of(st.integers(-5, 30), st.sampled_from([0, 999, 1000, 10 ** 9]), st.text(max_size=6)),
+       seed=st.one_of(st.integers(-(2 ** 70), 2 ** 70), st.text(max_size=6)))
+def test_random_plan_arguments_are_planned_or_refused_without_a_traceback(participants, seed):
+    from typer.testing import CliRunner
+
+    from study.cli import app
+
+    result = CliRunner().invoke(app, ["study", "plan", "--participants", str(participants), "--seed", str(seed)])
+    assert result.exit_code in (0, 2), result.output
+    assert result.exception is None or isinstance(result.exception, SystemExit), repr(result.exception)
