@@ -16,7 +16,7 @@ import pandas as pd
 from mcap.reader import make_reader
 
 from study.log_reader import LogFileError, read_state, verify_log
-from study.log_schema import TOPIC_STATE, decoder_factories
+from study.log_schema import decoder_factories
 
 SESSION_FILE = "session.mcap"
 

@@ -10,7 +10,7 @@ import numpy as np
 
 from controller.bite_detection import bite_detected
 from controller.compiled import (S_BITE_N, S_BITE_WATCH, S_DT, S_LIMIT, S_MASS, S_TARED, S_TICKS, S_TRAJ_DT, S_TRAJ_T0,
-                                 S_WAKE, ControlArrays, impedance_vector, pack_trajectory)
+                                 S_WAKE, TRAJ_COLUMNS, ControlArrays, impedance_vector, pack_trajectory)
 from controller.config import ControllerParams, MethodConfig, gains_6
 from controller.kinematics import (ForkChain, R_world_flange_facing, T_flange_fork, forward_kinematics,
                                    wrist_for_fork_pitch)
@@ -47,8 +47,9 @@ class FeedingController:
 
     `step(state)` is the whole controller in plain Python (the reference). Its tick state lives in
     `arrays` (controller.compiled.ControlArrays), so a compiled loop can run the ticks between the
-    phase machine's turns (`control_step`) and call `step` only from `next_wake_s()` on, on a
-    capture, a confirmation or a force past the limit; `sync_arrays` keeps the scalars current."""
+    phase machine's turns (`control_step`) and call `decide` only from `next_wake_s()` on, on a
+    capture, a confirmation, a force past the limit or the bite; `sync_arrays` keeps the scalars
+    current."""
 
     T_desired = _InArrays()
     v_desired = _InArrays()
@@ -82,7 +83,7 @@ class FeedingController:
         self.wrist_face = np.array([0.0, self.wrist_scan[1]])  # fork hanging down, out of the camera's view
         self.R_world_flange = forward_kinematics(chain, np.r_[chain.q_nominal_rad, 0.0, 0.0]).T_world_flange[:3, :3]
         self.trajectory: Trajectory | None = None
-        self.trajectory_packed = np.zeros((1, 24))  # the plan as controller.compiled.pack_trajectory gives it
+        self.trajectory_packed = np.zeros((1, TRAJ_COLUMNS))  # the plan as controller.compiled.pack_trajectory gives it
         self.planned: list[Trajectory] = []  # every plan, for the log
         self.plan_times: list[float] = []
         self._traj_t0 = 0.0

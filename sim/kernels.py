@@ -164,7 +164,7 @@ def _weld_rows_start(eq_active_at_step, eq_id) -> int:
 
 
 @njit(**JIT)
-def check_welds(efc_force, eq_active, xmat, index, arrays, t_s) -> None:
+def check_welds(efc_force, eq_active, xmat, index, arrays) -> None:
     """Let go of the food where the load beats what holds it (or break a fragile food).
 
     Reads the welds' constraint forces of the step just taken; switches a weld off in `eq_active`

@@ -38,7 +38,7 @@ LATERAL_RETENTION_FACTOR = 3.0
 RETENTION_SPREAD = 0.25
 LOWER_TEETH = ("lower_teeth",)
 SERVO_SPEED_LIMIT_RAD_S = 10.79  # XC330-M288-T no-load speed at 12 V
-NOISE_BLOCK_TICKS = 8192
+NOISE_BLOCK_TICKS = 8192  # F/T noise rows drawn at a time: ~8 s of readings, so a trial draws 3 or 4 blocks
 
 
 def build_model(food: FoodSpec) -> mujoco.MjModel:
@@ -239,7 +239,7 @@ class FeedingSim:
     def after_physics(self) -> None:
         """What follows a step outside the robot's kernel: the welds and the contact meter."""
         d = self.data
-        kernels.check_welds(d.efc_force, d.eq_active, d.xmat, self.index, self.arrays, float(d.time))
+        kernels.check_welds(d.efc_force, d.eq_active, d.xmat, self.index, self.arrays)
         self.record_weld_events()
         self.contacts.update(self.model, d)
 

@@ -123,7 +123,7 @@ def robot_tick(t_s, force_wake, after_step, qpos, qvel, site_xpos, site_xmat, xa
     commands and records whatever the wake conditions say."""
     status = 0
     if after_step:  # (before the first step, the readings are those of the reset)
-        check_welds(efc_force, eq_active, xmat, sim_index, sim_arrays, t_s)
+        check_welds(efc_force, eq_active, xmat, sim_index, sim_arrays)
         if sim_arrays[_WELD] != 0.0 or sim_arrays[_WELD + 2] != 0.0:
             status |= WELD_EVENT
         k = noise_pos[0]
@@ -131,11 +131,7 @@ def robot_tick(t_s, force_wake, after_step, qpos, qvel, site_xpos, site_xmat, xa
         noise_pos[0] = k + 1
         if k + 2 >= noise.shape[0]:
             status |= NOISE_LOW
-    if force_wake:
-        control_kernels.external_wrench_world(
-            sim_arrays[_FT:_FT + 6], ctl[control_kernels._BIAS[0]:control_kernels._BIAS[1]],
-            sim_arrays[_RFT:_RFT + 9].reshape((3, 3)), ctl[control_kernels._SC[0] + control_kernels.S_MASS],
-            ctl[_WEXT:_WEXT + 6])
+    if force_wake:  # (the phase machine estimates this tick's wrench itself)
         return status | WAKE
     if control_step(ctl, t_s, sim_arrays[_Q:_Q + 7], sim_arrays[_DQ:_DQ + 7], sim_arrays[_T:_T + 16].reshape((4, 4)),
                     sim_arrays[_J:_J + 42].reshape((6, 7)), sim_arrays[_V:_V + 6], sim_arrays[_FT:_FT + 6],

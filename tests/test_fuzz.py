@@ -49,15 +49,14 @@ def _content(path: Path):
             [(e.t_s, e.kind, e.detail) for e in log.events], log.attachments)
 
 
-def _detected_or_harmless(path: Path, original) -> str:
+def _detected_or_harmless(path: Path, original) -> None:
     try:
         verify_log(path)
         content = _content(path)
     except LogFileError as e:
         assert str(path) in str(e)  # named
-        return "detected"
+        return
     assert content == original  # not detected: then nothing a reader gets has changed
-    return "harmless"
 
 
 @FUZZ

@@ -132,8 +132,7 @@ def test_resume_finds_a_byte_flipped_in_an_attachment_and_runs_that_trial_again(
     result = run_cli("study", "resume", str(out), "--yes")
     assert result.exit_code == 0, result.output
     assert "(1 to run)" in result.output, result.output  # the damaged file is found before the header
-    assert not re.search(r"\b(\d+)/(\d+)\b", result.output) or all(
-        int(a) <= int(b) for a, b in re.findall(r"\b(\d+)/(\d+)\b", result.output))
+    assert all(int(a) <= int(b) for a, b in re.findall(r"\b(\d+)/(\d+)\b", result.output))  # no "12/10"
     resumed = files(out)
     assert sorted(k for k in resumed if ".corrupt" in k) == [f"P01/trials/{first.name}.corrupt"]
     assert {k: v for k, v in resumed.items() if ".corrupt" not in k} == files(straight)
