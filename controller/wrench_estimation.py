@@ -13,6 +13,20 @@ import numpy as np
 GRAVITY_WORLD_M_S2 = np.array([0.0, 0.0, -9.81])
 
 
+def external_wrench_world(reading_ft: np.ndarray, bias_ft: np.ndarray, R_world_ft: np.ndarray,
+                          payload_mass_kg: np.ndarray | float) -> np.ndarray:
+    """External wrench (..., 6) [N, N m] on the fork, world axes, from readings (..., 6) in the
+    sensor frame, their bias (..., 6), the sensor's orientation (..., 3, 3) and the payload mass
+    (...): R (r_f - b_f - R^T m g) and R (r_t - b_t). Broadcasts over the leading axes; for one
+    reading it gives the bits of the 3 x 3 products (stacked matmul keeps their summation order)."""
+    r = np.asarray(reading_ft, dtype=float) - bias_ft
+    R = np.asarray(R_world_ft, dtype=float)
+    weight_world = np.asarray(payload_mass_kg, dtype=float)[..., None, None] * GRAVITY_WORLD_M_S2[:, None]
+    weight_ft = (np.swapaxes(R, -1, -2) @ weight_world)[..., 0]
+    force = (R @ (r[..., :3] - weight_ft)[..., None])[..., 0]
+    return np.concatenate([force, (R @ r[..., 3:, None])[..., 0]], axis=-1)
+
+
 class WrenchEstimator:
     def __init__(self, payload_mass_prior_kg: float, bias: np.ndarray | None = None):
         """bias: (6,) array to keep the bias in (updated in place), e.g. a ControlArrays view."""
@@ -52,6 +66,4 @@ class WrenchEstimator:
 
     def external_wrench_world(self, reading: np.ndarray, R_world_ft: np.ndarray) -> np.ndarray:
         """External wrench (6,) [N, N m] applied to the fork by its surroundings, world axes."""
-        r = reading - self.bias
-        f = R_world_ft @ (r[:3] - self._weight_in_sensor(R_world_ft))
-        return np.concatenate([f, R_world_ft @ r[3:]])
+        return external_wrench_world(reading, self.bias, R_world_ft, self.payload_mass_kg)

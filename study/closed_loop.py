@@ -74,6 +74,8 @@ _QD = control_kernels.CONTROL_LAYOUT["quat_desired_wxyz"][0]
 _WEXT = control_kernels.CONTROL_LAYOUT["wrench_ext_world"][0]
 _KP, _KI = control_kernels.CONTROL_LAYOUT["kP"][0], control_kernels.CONTROL_LAYOUT["kI"][0]
 _TAU, _QWT = control_kernels.CONTROL_LAYOUT["tau_Nm"][0], control_kernels.CONTROL_LAYOUT["q_wrist_target"][0]
+_BIAS = control_kernels.CONTROL_LAYOUT["ft_bias"][0]
+_MASS = control_kernels.CONTROL_LAYOUT["scalars"][0] + control_kernels.S_MASS
 # record_index: the ground truth a row logs
 R_MOUTH_SITE, R_HEAD_BODY, R_FOOD_BODY, R_JAW_QADR = range(4)
 _C_T, _C_PHASE, _C_Q, _C_DQ, _C_QW, _C_QWT = _C["t_s"], _C["phase"], _C["q_rad"], _C["dq_rad_s"], _C["q_wrist_rad"], _C["q_wrist_target_rad"]
@@ -81,6 +83,7 @@ _C_TAU, _C_PF, _C_QF, _C_PFD, _C_QFD = _C["tau_Nm"], _C["p_fork_m"], _C["quat_fo
 _C_WEXT, _C_FT, _C_KP, _C_KI = _C["wrench_ext_world"], _C["ft_raw"], _C["kP"], _C["kI_Hz"]
 _C_PM, _C_QM, _C_JAW, _C_PFOOD, _C_QFOOD = _C["p_mouth_m"], _C["quat_mouth_wxyz"], _C["jaw_rad"], _C["p_food_m"], _C["quat_food_wxyz"]
 _C_ON_FORK, _C_IN_TEETH = _C["food_on_fork"], _C["food_in_teeth"]
+_C_BIAS, _C_MASS = _C["ft_bias"], _C["payload_mass_kg"]
 
 
 @njit(**JIT)
@@ -112,6 +115,8 @@ def record_row(row, t_s, phase, tau_Nm, q_wrist_target, sim_arrays, sim_index, c
     for i in range(6):
         row[_C_WEXT + i] = ctl[_WEXT + i]
         row[_C_FT + i] = sim_arrays[_FT + i]
+        row[_C_BIAS + i] = ctl[_BIAS + i]
+    row[_C_MASS] = ctl[_MASS]
     row[_C_JAW] = qpos[record_index[R_JAW_QADR]]
     row[_C_ON_FORK] = 1.0 if eq_active[sim_index[_I_EQF]] and sim_arrays[_BROKEN] == 0.0 else 0.0
     row[_C_IN_TEETH] = 1.0 if eq_active[sim_index[_I_EQJ]] else 0.0

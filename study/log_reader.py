@@ -23,16 +23,18 @@ from typing import Any, Iterable, NamedTuple
 import numpy as np
 from scipy.spatial.transform import Rotation
 
-from study.log_schema import (SCHEMA_VERSION, STATE_FIELDS, TOPIC_EVENT_FIELDS, TOPIC_EVENTS, TOPIC_OUTCOME, TOPIC_PLAN, TOPIC_STATE,
-                              TOPIC_TF, decoder_factories)
+from controller.wrench_estimation import external_wrench_world
+from study.log_schema import (DERIVED_STATE_FIELDS, LEGACY_STATE_FIELDS, SCHEMA_VERSION, STATE_DTYPES, STATE_FIELDS,
+                              TOPIC_EVENT_FIELDS, TOPIC_EVENTS, TOPIC_OUTCOME, TOPIC_PLAN, TOPIC_STATE, TOPIC_TF,
+                              decoder_factories)
+from study.state_coding import decode_column
 
 MCAP_MAGIC = b"\x89MCAP0\r\n"
 TRIAL_RECORD = "bitelab.trial"
 OUTCOME_RECORD = "bitelab.outcome"
-KNOWN_SCHEMA_VERSIONS = ("1", SCHEMA_VERSION)  # 1: events without /events/fields
+KNOWN_SCHEMA_VERSIONS = ("1", "2", SCHEMA_VERSION)  # 1: events without /events/fields; 2: StateBlock state
 # What replay and analysis need from the trial record (see docs/log-format.md).
 REQUIRED_TRIAL_KEYS = ("schema_version", "spec", "method", "food", "person", "controller", "phases", "timestep_s")
-_DTYPES = {"double": np.float64, "float": np.float32, "uint32": np.uint32}
 
 
 class LogFileError(Exception):
@@ -338,11 +340,12 @@ def _check_section_crcs(path: Path) -> bool:
 
 
 def state_columns(blocks: list, path: Path | str = "<memory>") -> dict[str, np.ndarray]:
-    """Concatenate decoded StateBlocks into {name: (N, width)} arrays (dtype from STATE_FIELDS)."""
-    cols: dict[str, list[np.ndarray]] = {name: [] for name, _, _, _ in STATE_FIELDS}
+    """Concatenate decoded StateBlocks (schemas 1 and 2) into {name: (N, width)} arrays (dtype from
+    LEGACY_STATE_FIELDS)."""
+    cols: dict[str, list[np.ndarray]] = {name: [] for name, _, _, _ in LEGACY_STATE_FIELDS}
     for i, b in enumerate(blocks):
         n = int(b.n)
-        for name, typ, width, _ in STATE_FIELDS:
+        for name, typ, width, _ in LEGACY_STATE_FIELDS:
             try:
                 values = getattr(b, name)
             except AttributeError:
@@ -350,12 +353,50 @@ def state_columns(blocks: list, path: Path | str = "<memory>") -> dict[str, np.n
             if len(values) != n * width:
                 raise LogFileError(path, f"{TOPIC_STATE} block {i} is corrupt: {name} has {len(values)} values, "
                                          f"expected n * width = {n} * {width}")
-            cols[name].append(np.asarray(values, dtype=_DTYPES[typ]).reshape(n, width))
-    out = {}
-    for name, typ, width, _ in STATE_FIELDS:
-        parts = cols[name]
-        out[name] = np.concatenate(parts) if parts else np.zeros((0, width), dtype=_DTYPES[typ])
-    return out
+            cols[name].append(np.asarray(values, dtype=STATE_DTYPES[typ]).reshape(n, width))
+    return {name: np.concatenate(cols[name]) if cols[name] else np.zeros((0, width), dtype=STATE_DTYPES[typ])
+            for name, typ, width, _ in LEGACY_STATE_FIELDS}
+
+
+def columns_from_state_columns(blocks: list, path: Path | str = "<memory>") -> dict[str, np.ndarray]:
+    """Decode StateColumns messages (schema 3) into {name: (N, width)} arrays of every STATE_FIELDS
+    field, the derived ones recomputed (`derived_state`)."""
+    parts: dict[str, list[np.ndarray]] = {name: [] for name, _, _, _ in STATE_FIELDS if name not in DERIVED_STATE_FIELDS}
+    for i, b in enumerate(blocks):
+        n = int(b.n)
+        seen = set()
+        for c in b.columns:
+            if c.name not in parts:
+                continue  # a field this reader does not know (a newer writer's): left out
+            try:
+                values = decode_column(c.data, c.dtype, int(c.width), int(c.delta_order))
+            except (ValueError, TypeError) as e:
+                raise LogFileError(path, f"{TOPIC_STATE} block {i} is corrupt: column {c.name!r}: {e}") from None
+            if len(values) != n:
+                raise LogFileError(path, f"{TOPIC_STATE} block {i} is corrupt: column {c.name!r} has {len(values)} "
+                                         f"samples, the block {n} ticks")
+            parts[c.name].append(values)
+            seen.add(c.name)
+        missing = sorted(set(parts) - seen)
+        if missing:
+            raise LogFileError(path, f"{TOPIC_STATE} block {i} has no column {missing[0]!r} (a different schema)")
+    out = {name: np.concatenate(p) for name, p in parts.items()}
+    out.update(derived_state(out))
+    return {name: out[name] for name, _, _, _ in STATE_FIELDS}
+
+
+def derived_state(state: Mapping[str, np.ndarray]) -> dict[str, np.ndarray]:
+    """The DERIVED_STATE_FIELDS from the stored ones: the external wrench estimate from the F/T
+    reading, the controller's bias and payload mass, and the sensor's orientation (the fork-tip
+    frame's: the sensor sits at the fork body's origin, unrotated), as the controller computed it
+    but from the stored float32 values. A row's bias and mass are those after the tick's
+    phase-machine turn, and a tare in that turn comes after the tick's wrench: so tick k's wrench
+    used the estimates of row k - 1."""
+    before = np.maximum(np.arange(len(state["ft_bias"])) - 1, 0)
+    R_world_ft = quat_wxyz_to_matrix(state["quat_fork_wxyz"].astype(np.float64))
+    wrench = external_wrench_world(state["ft_raw"].astype(np.float64), state["ft_bias"][before], R_world_ft,
+                                   state["payload_mass_kg"][before, 0])
+    return {"wrench_ext_world": wrench.astype(np.float32)}
 
 
 def read_state(path: Path | str) -> dict[str, np.ndarray]:
@@ -369,9 +410,10 @@ def read_state(path: Path | str) -> dict[str, np.ndarray]:
 
 def _read_state(r: _Reader) -> dict[str, np.ndarray]:
     blocks = []
-    decoder = None
+    decoder = schema_name = None
     for schema, channel, message in r.iter_raw([TOPIC_STATE]):
         if decoder is None:
+            schema_name = schema.name if schema else None
             decoder = r.decoder(schema, channel)
             if decoder is None:
                 raise LogFileError(r.path, f"{TOPIC_STATE} has no decodable schema ({schema.name if schema else None})")
@@ -381,6 +423,8 @@ def _read_state(r: _Reader) -> dict[str, np.ndarray]:
             raise _corrupt(r.path, e, f"decoding a {TOPIC_STATE} message") from None
     if not blocks:
         raise LogFileError(r.path, f"has no {TOPIC_STATE} messages (the 1 kHz controller state)")
+    if schema_name == "bitelab.StateColumns":
+        return columns_from_state_columns(blocks, r.path)
     return state_columns(blocks, r.path)
 
 

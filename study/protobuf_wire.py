@@ -1,5 +1,5 @@
-"""Protobuf's wire format built from whole arrays, for the log's bulk messages (the 1 kHz state
-blocks, the transforms for viewers): the bytes `SerializeToString` would give for the same values
+"""Protobuf's wire format built from whole arrays, for the log's bulk messages (the transforms
+for viewers): the bytes `SerializeToString` would give for the same values
 (tests/test_log_format.py checks it), without a Python object per value.
 
 `encoded(message_class, data)` wraps such bytes so that mcap_protobuf's Writer takes them like the
@@ -11,9 +11,6 @@ from __future__ import annotations
 import functools
 
 import numpy as np
-
-from study.log_schema import STATE_FIELDS
-
 
 _ONE_BYTE = [bytes((v,)) for v in range(128)]
 
@@ -33,47 +30,6 @@ def varint(value: int) -> bytes:
 def _field(number: int, payload: bytes) -> bytes:
     """A length-delimited field (sub-message, string, packed array)."""
     return varint(number << 3 | 2) + varint(len(payload)) + payload
-
-
-def packed_field(number: int, values: np.ndarray, typ: str) -> bytes:
-    """One packed repeated field ("double", "float" or "uint32"); nothing when empty."""
-    if len(values) == 0:
-        return b""
-    if typ == "double":
-        data = values.astype("<f8").tobytes()
-    elif typ == "float":
-        data = values.astype("<f4").tobytes()
-    else:  # uint32: varints, one byte each below 128 (phase indices, flags)
-        ints = values.astype(np.uint64)
-        data = ints.astype(np.uint8).tobytes() if ints.max() < 128 else b"".join(varint(int(v)) for v in ints)
-    return _field(number, data)
-
-
-def encode_state_blocks(cols: dict[str, np.ndarray], block_ticks: int) -> list[bytes]:
-    """The STATE_FIELDS columns (n, width) as StateBlocks of `block_ticks` ticks (the last one
-    shorter): each field's values encoded once for all blocks, then cut."""
-    n = len(cols["t_s"])
-    starts = list(range(0, n, block_ticks))
-    per_field = []  # (field number, typ, width, that field's bytes for all ticks or None)
-    for number, (name, typ, width, _) in enumerate(STATE_FIELDS, start=2):
-        values = cols[name].reshape(n, width)
-        if typ == "uint32" and values.size and values.max() >= 128:
-            per_field.append((number, typ, width, values))  # multi-byte varints: per block
-        else:
-            dtype = {"double": "<f8", "float": "<f4", "uint32": np.uint8}[typ]
-            per_field.append((number, typ, width, values.astype(dtype).tobytes()))
-    blocks = []
-    for start in starts:
-        stop = min(start + block_ticks, n)
-        parts = [b"\x08" + varint(stop - start)]
-        for number, typ, width, data in per_field:
-            if isinstance(data, np.ndarray):
-                parts.append(packed_field(number, data[start:stop].ravel(), typ))
-                continue
-            size = {"double": 8, "float": 4, "uint32": 1}[typ] * width
-            parts.append(_field(number, data[start * size:stop * size]))
-        blocks.append(b"".join(parts))
-    return blocks
 
 
 def _timestamp(t_s: float) -> bytes:

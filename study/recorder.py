@@ -26,12 +26,11 @@ from mcap.writer import CompressionType
 from mcap.writer import Writer as McapWriter
 from mcap_protobuf.schema import register_schema
 
-from study.log_schema import (STATE_FIELDS, TOPIC_EVENT_FIELDS, TOPIC_EVENTS, TOPIC_FACE, TOPIC_OUTCOME, TOPIC_PLAN, TOPIC_SCAN_IMAGE,
-                              TOPIC_SCAN_POINTS, TOPIC_SCAN_RESULT, TOPIC_STATE, TOPIC_TF, TOPIC_WRIST_IMAGE,
-                              StateBlock)
-from study.protobuf_wire import encode_frame_transforms, encode_state_blocks, encoded
-
-BLOCK_TICKS = 100
+from study.log_schema import (DERIVED_STATE_FIELDS, STATE_BLOCK_TICKS, STATE_CODING, STATE_DTYPES, STATE_FIELDS,
+                              TOPIC_EVENT_FIELDS, TOPIC_EVENTS, TOPIC_FACE, TOPIC_OUTCOME, TOPIC_PLAN, TOPIC_SCAN_IMAGE,
+                              TOPIC_SCAN_POINTS, TOPIC_SCAN_RESULT, TOPIC_STATE, TOPIC_TF, TOPIC_WRIST_IMAGE, StateColumns)
+from study.protobuf_wire import encode_frame_transforms, encoded
+from study.state_coding import encode_column
 
 
 def _state_columns() -> dict[str, tuple[int, int]]:
@@ -43,7 +42,6 @@ def _state_columns() -> dict[str, tuple[int, int]]:
 
 STATE_COLUMNS = _state_columns()  # {field: (first, last + 1) column of a StateBuffer row}
 STATE_ROW_WIDTH = max(stop for _, stop in STATE_COLUMNS.values())
-_DTYPES = {"double": np.float64, "float": np.float32, "uint32": np.uint32}
 
 
 class StateBuffer:
@@ -77,7 +75,7 @@ class StateBuffer:
     def column(self, name: str) -> np.ndarray:
         """Field `name` (n, width) as the log stores it (double, float32 or uint32)."""
         typ = next(t for f, t, _, _ in STATE_FIELDS if f == name)
-        return self._views[name][: self.n].astype(_DTYPES[typ])
+        return self._views[name][: self.n].astype(STATE_DTYPES[typ])
 
 
 def _ts(t_s: float) -> Timestamp:
@@ -186,10 +184,18 @@ def write_trial_mcap(path: Path, *, metadata: dict[str, dict], state: StateBuffe
 
 
 def _write_state(w: Writer, state: StateBuffer) -> None:
-    cols = {name: state.column(name) for name, _, _, _ in STATE_FIELDS}
-    for start, data in zip(range(0, state.n, BLOCK_TICKS), encode_state_blocks(cols, BLOCK_TICKS)):
-        t0 = float(cols["t_s"][start, 0])
-        w.write_message(TOPIC_STATE, encoded(StateBlock, data), log_time=_ns(t0), publish_time=_ns(t0))
+    """The stored fields in StateColumns of STATE_BLOCK_TICKS ticks (the last one shorter)."""
+    stored = [(name, STATE_DTYPES[typ], width, STATE_CODING[name].delta_order, state.column(name))
+              for name, typ, width, _ in STATE_FIELDS if name not in DERIVED_STATE_FIELDS]
+    t_s = state.column("t_s")[:, 0]
+    for start in range(0, state.n, STATE_BLOCK_TICKS):
+        stop = min(start + STATE_BLOCK_TICKS, state.n)
+        block = StateColumns(n=stop - start)
+        for name, dtype, width, order, values in stored:
+            block.columns.add(name=name, dtype=np.dtype(dtype).str, width=width, delta_order=order,
+                              data=encode_column(values[start:stop], dtype, order))
+        t0 = _ns(float(t_s[start]))
+        w.write_message(TOPIC_STATE, block, log_time=t0, publish_time=t0)
 
 
 def _write_transforms(w: Writer, body_poses: BodyPoses) -> None:

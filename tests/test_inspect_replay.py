@@ -22,7 +22,8 @@ from sim.person import Person
 from study.cli import app
 from study.inspect_rerun import inspect_trial, live_viewer
 from study.log_reader import read_state, read_trial, read_trial_info
-from study.log_schema import STATE_FIELDS, TOPIC_STATE, StateBlock
+from study.log_schema import STATE_FIELDS, TOPIC_STATE, StateColumns
+from study.state_coding import encode_column
 from study.replay import first_divergence
 from study.trial import TrialSpec, run_trial
 
@@ -68,14 +69,11 @@ def rewrite(src: Path, dst: Path, *, drop: tuple[str, ...] = (), edit_state=None
                 continue
             data = message.data
             if columns is not None and channel.topic == TOPIC_STATE:
-                block = StateBlock.FromString(data)
-                n = block.n
-                new = StateBlock(n=n)
-                for name, typ, _, _ in STATE_FIELDS:
-                    values = columns[name][start:start + n].ravel()
-                    getattr(new, name).extend(values.astype(np.uint32).tolist() if typ == "uint32" else values.tolist())
-                start += n
-                data = new.SerializeToString()
+                block = StateColumns.FromString(data)
+                for c in block.columns:  # each stored column coded again as it was, with the edited values
+                    c.data = encode_column(columns[c.name][start:start + block.n], c.dtype, c.delta_order)
+                start += block.n
+                data = block.SerializeToString()
             w.add_message(channel_ids[channel.id], message.log_time, data, message.publish_time, message.sequence)
         w.finish()
 

@@ -12,6 +12,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 from mcap.reader import make_reader
+from scipy.spatial.transform import Rotation
 from typer.testing import CliRunner
 
 from sim.head_track import HeadTrack, HeadTrackError, track_from_function
@@ -19,9 +20,12 @@ from sim.person import Person, PersonParams
 from study.cli import app
 from study.log_reader import (REQUIRED_TRIAL_KEYS, LogFileError, point_cloud_array, read_state, read_trial,
                               read_trial_info)
-from study.log_schema import STATE_FIELDS, StateBlock, decoder_factories
-from study.protobuf_wire import encode_frame_transforms, encode_state_blocks
-from study.recorder import BodyPoses, StateBuffer, write_trial_mcap
+from controller.wrench_estimation import external_wrench_world
+from study.log_schema import (DERIVED_STATE_FIELDS, LEGACY_STATE_FIELDS, STATE_DTYPES, STATE_FIELDS, TOPIC_STATE,
+                              StateBlock, decoder_factories)
+from study.protobuf_wire import encode_frame_transforms
+from study.recorder import STATE_COLUMNS, BodyPoses, StateBuffer, Writer, write_trial_mcap
+from study.state_coding import decode_column, encode_column
 from study.trial import TrialSpec, run_trial
 
 DOC = Path(__file__).resolve().parents[1] / "docs" / "log-format.md"
@@ -29,7 +33,7 @@ RERUN = shutil.which("rerun", path=str(Path(sys.executable).parent)) or shutil.w
 # Schema of each channel a bitelab trial writes (a channel that is absent is fine: perception channels
 # exist only when a trial captured images).
 SCHEMAS = {
-    "/controller/state": ("bitelab.StateBlock", "protobuf"),
+    "/controller/state": ("bitelab.StateColumns", "protobuf"),
     "/tf": ("foxglove.FrameTransforms", "protobuf"),
     "/plan/fork": ("foxglove.PosesInFrame", "protobuf"),
     "/events": ("foxglove.Log", "protobuf"),
@@ -62,10 +66,16 @@ def _trial_record() -> dict:
     return record
 
 
+def _unit_quaternions(rng, n: int) -> np.ndarray:
+    q = rng.normal(size=(n, 4))
+    return q / np.linalg.norm(q, axis=1, keepdims=True)
+
+
 def test_write_then_read_gives_back_the_same_arrays(tmp_path):
     rng = np.random.default_rng(5)
     buf = StateBuffer(capacity=64)  # small: the buffer grows while it is filled
-    n = 257  # two full blocks of 100 ticks and a partial one
+    n = 2345  # two full blocks of 1000 ticks and a partial one
+    quat_fork = _unit_quaternions(rng, n)
     for i in range(n):
         cols, k = buf.next_row()
         for name, typ, width, _ in STATE_FIELDS:
@@ -73,9 +83,18 @@ def test_write_then_read_gives_back_the_same_arrays(tmp_path):
                 cols[name][k] = i * 1e-3
             elif typ == "uint32":
                 cols[name][k] = rng.integers(0, 2, width)
+            elif name in ("ft_bias", "payload_mass_kg"):  # estimates that change at a tare
+                cols[name][k] = (i // 700 + 1) * 0.01 * np.arange(1, width + 1)
             else:
                 cols[name][k] = rng.normal(0, 3, width)
+        cols["quat_fork_wxyz"][k] = quat_fork[i]
         buf.commit()
+    # the wrench as the controller computes it: from the float64 reading, with the estimates before the tick's turn
+    rows = {name: buf.rows[:n, a:b] for name, (a, b) in STATE_COLUMNS.items()}
+    before = np.maximum(np.arange(n) - 1, 0)
+    rows["wrench_ext_world"][:] = external_wrench_world(
+        rows["ft_raw"], rows["ft_bias"][before], Rotation.from_quat(rows["quat_fork_wxyz"], scalar_first=True).as_matrix(),
+        rows["payload_mass_kg"][before, 0])
     q = np.array([0.5, 0.5, -0.5, -0.5])
     times = np.array([0.0, 0.033, 0.066])
     body_poses = BodyPoses(("fork", "head"), times, np.array([[[t, 0.1, 0.2], [0.8, 0.0, 0.42]] for t in times]),
@@ -91,8 +110,10 @@ def test_write_then_read_gives_back_the_same_arrays(tmp_path):
     log = read_trial(path)
     for name, typ, width, _ in STATE_FIELDS:
         assert log.state[name].shape == (n, width)
-        assert log.state[name].dtype == {"double": np.float64, "float": np.float32, "uint32": np.uint32}[typ]
-        np.testing.assert_array_equal(log.state[name], buf.column(name), err_msg=name)
+        assert log.state[name].dtype == np.dtype(STATE_DTYPES[typ])
+        if name not in DERIVED_STATE_FIELDS:
+            np.testing.assert_array_equal(log.state[name], buf.column(name), err_msg=name)
+    assert_derived_fields_within_float32_rounding(log.state, buf)
     for name, arr in read_state(path).items():
         np.testing.assert_array_equal(arr, log.state[name])
     assert log.trial == _trial_record()
@@ -108,6 +129,53 @@ def test_write_then_read_gives_back_the_same_arrays(tmp_path):
 
 
 # ------------------------------------------------------------------------------------------- a real trial
+
+
+@pytest.mark.slow
+def test_a_real_trial_round_trips_every_stored_field_exactly(tmp_path, monkeypatch):
+    """What the control loop recorded comes back from the file: every stored field bit for bit,
+    the recomputed wrench within float32 rounding (a ground-truth trial with a tare, contact and a bite)."""
+    import study.trial as trial_module
+
+    captured = {}
+    write = trial_module.write_trial_mcap
+
+    def spy(path, **kwargs):
+        captured["state"] = kwargs["state"]
+        return write(path, **kwargs)
+
+    monkeypatch.setattr(trial_module, "write_trial_mcap", spy)
+    path = tmp_path / "t.mcap"
+    run_trial(TrialSpec("more_reactive", "carrot", 3), path, perception="ground_truth")
+    buf, state = captured["state"], read_state(path)
+    assert set(state) == {name for name, _, _, _ in STATE_FIELDS} and len(state["t_s"]) == buf.n > 10_000
+    for name, _, _, _ in STATE_FIELDS:
+        if name not in DERIVED_STATE_FIELDS:
+            assert state[name].dtype == buf.column(name).dtype and state[name].tobytes() == buf.column(name).tobytes(), name
+    assert len(np.unique(state["ft_bias"], axis=0)) >= 3  # tares happened, so the bias lag is exercised
+    assert_derived_fields_within_float32_rounding(state, buf)
+
+
+def test_the_docs_ten_line_reader_decodes_the_state(tmp_path):
+    """docs/log-format.md's stand-alone reader (mcap, protobuf, numpy only) gives the reader's q_rad."""
+    code = re.search(r"```python\n(.*?)```", DOC.read_text(), re.S).group(1)
+    assert "study" not in code and "bitelab" not in code.replace("T001_ours_carrot.mcap", "")
+    assert len([line for line in code.splitlines() if line.strip()]) <= 14
+    rng = np.random.default_rng(8)
+    buf = StateBuffer(capacity=2500)
+    for i in range(2500):
+        cols, k = buf.next_row()
+        cols["t_s"][k] = i * 1e-3
+        cols["q_rad"][k] = np.sin(i * 1e-3 + np.arange(7)) + rng.normal(0, 1e-4, 7)
+        cols["quat_fork_wxyz"][k] = [1.0, 0.0, 0.0, 0.0]
+        buf.commit()
+    path = tmp_path / "T001_ours_carrot.mcap"
+    write_trial_mcap(path, metadata={"bitelab.trial": _trial_record()}, state=buf,
+                     body_poses=BodyPoses(("fork",), np.array([0.0]), np.zeros((1, 1, 3)), np.tile([1.0, 0, 0, 0], (1, 1, 1))),
+                     plans=[], events=[], outcome={}, scene_xml="<mujoco/>")
+    namespace: dict = {}
+    exec(compile(code.replace("T001_ours_carrot.mcap", str(path)), "log-format.md", "exec"), namespace)
+    np.testing.assert_array_equal(namespace["q_rad"], buf.column("q_rad"))
 
 
 @pytest.mark.slow
@@ -347,28 +415,66 @@ def test_a_bad_head_track_names_the_file_and_the_problem(tmp_path, text, says):
     assert str(e.value).startswith(str(path)) and says in str(e.value)
 
 
-def test_state_blocks_are_encoded_as_protobuf_would():
-    rng = np.random.default_rng(1)
-    n = 37
-    cols = {}
-    for name, typ, width, _ in STATE_FIELDS:
-        dtype = {"double": np.float64, "float": np.float32, "uint32": np.uint32}[typ]
-        values = rng.integers(0, 14 if name == "phase" else 2, (n, width)) if typ == "uint32" else rng.normal(0, 3, (n, width))
-        cols[name] = values.astype(dtype)
-    cols["q_rad"][3, 2] = 0.0  # explicit zeros stay in packed fields
+def assert_derived_fields_within_float32_rounding(state: dict, buf: StateBuffer) -> None:
+    """The recomputed wrench equals the simulated one within a few float32 roundings of the values
+    it is made from (the reading and the bias, each stored or held as float32) and of itself."""
+    eps = float(np.finfo(np.float32).eps)
+    scale = np.abs(buf.column("ft_raw").astype(float)).max(axis=0) + np.abs(buf.column("ft_bias")).max(axis=0)
+    scale[:3] += 9.81 * float(np.abs(buf.column("payload_mass_kg")).max())
+    np.testing.assert_allclose(state["wrench_ext_world"], buf.column("wrench_ext_world"), rtol=4 * eps,
+                               atol=4 * eps * float(scale.max()))
 
-    def protobuf_blocks(size):
-        out = []
-        for start in range(0, n, size):
-            block = StateBlock(n=min(size, n - start))
-            for name, _, _, _ in STATE_FIELDS:
-                getattr(block, name).extend(cols[name][start:start + size].ravel().tolist())
-            out.append(block.SerializeToString())
-        return out
 
-    assert encode_state_blocks(cols, 10) == protobuf_blocks(10)  # three full blocks and a short one
-    cols["phase"][:] = 300  # multi-byte varints
-    assert encode_state_blocks(cols, 100) == protobuf_blocks(100)
+@pytest.mark.parametrize("dtype", ["<f4", "<f8", "<u4"])
+@pytest.mark.parametrize("order", [0, 1, 2])
+def test_a_column_round_trips_every_bit(dtype, order):
+    rng = np.random.default_rng(order)
+    if dtype == "<u4":
+        values = rng.integers(0, 2**32, (500, 3), dtype=np.uint64).astype(dtype)
+    else:
+        values = np.cumsum(rng.normal(0, 1e-3, (500, 3)), axis=0).astype(dtype)
+        values[7] = [np.nan, -0.0, np.inf]
+        values[8] = [np.finfo(dtype).max, np.finfo(dtype).tiny, -np.inf]
+    data = encode_column(values, dtype, order)
+    assert len(data) == values.nbytes
+    back = decode_column(data, dtype, 3, order)
+    assert back.dtype == np.dtype(dtype) and back.tobytes() == values.tobytes()
+    with pytest.raises(ValueError, match="not a whole number"):
+        decode_column(data[:-1], dtype, 3, order)
+
+
+def test_smooth_signals_shrink_under_the_coding():
+    """The coding's point: a smooth float32 signal compresses to a fraction of its plain bytes."""
+    import zstandard
+
+    t = np.arange(5000) * 1e-3
+    values = np.stack([0.3 * np.sin(2 * np.pi * 0.5 * t), 0.1 * t], axis=1).astype("<f4")
+    plain = len(zstandard.ZstdCompressor().compress(values.tobytes()))
+    coded = len(zstandard.ZstdCompressor().compress(encode_column(values, "<f4", 2)))
+    assert coded < 0.5 * plain, (coded, plain)
+
+
+def test_a_schema_2_file_with_state_blocks_still_reads(tmp_path):
+    """Files before schema 3 carry bitelab.StateBlock (packed fields, row-major): read as they were."""
+    rng = np.random.default_rng(3)
+    n = 150
+    cols = {name: (rng.integers(0, 2, (n, w)) if typ == "uint32" else rng.normal(0, 1, (n, w))).astype(STATE_DTYPES[typ])
+            for name, typ, w, _ in LEGACY_STATE_FIELDS}
+    cols["t_s"][:, 0] = np.arange(n) * 1e-3
+    path = tmp_path / "v2.mcap"
+    with open(path, "wb") as f:
+        w = Writer(f)
+        w.add_metadata("bitelab.trial", {k: json.dumps(v) for k, v in {**_trial_record(), "schema_version": "2"}.items()})
+        for start in range(0, n, 100):
+            block = StateBlock(n=min(100, n - start))
+            for name, _, _, _ in LEGACY_STATE_FIELDS:
+                getattr(block, name).extend(cols[name][start:start + 100].ravel().tolist())
+            w.write_message(TOPIC_STATE, block, log_time=start * 10**6, publish_time=start * 10**6)
+        w.finish()
+    state = read_state(path)
+    assert set(state) == {name for name, _, _, _ in LEGACY_STATE_FIELDS}
+    for name, values in cols.items():
+        np.testing.assert_array_equal(state[name], values, err_msg=name)
 
 
 def test_transforms_are_encoded_as_protobuf_would():
@@ -393,7 +499,7 @@ def test_transforms_are_encoded_as_protobuf_would():
         assert data == msg.SerializeToString(), m
 
 
-@pytest.mark.parametrize("version, readable", [("1", True), ("2", True), ("0", False), ("3", False)])
+@pytest.mark.parametrize("version, readable", [("1", True), ("2", True), ("3", True), ("0", False), ("4", False)])
 def test_the_reader_names_a_files_log_version_and_refuses_ones_it_cannot_read(tmp_path, version, readable):
     from study.log_reader import read_trial_info
 
@@ -411,5 +517,5 @@ def test_the_reader_names_a_files_log_version_and_refuses_ones_it_cannot_read(tm
     if readable:
         assert read_trial_info(path, check_data_crc=True).trial["schema_version"] == version
     else:
-        with pytest.raises(LogFileError, match=rf"{path.name}.*schema_version '{version}'.*reads \['1', '2'\]"):
+        with pytest.raises(LogFileError, match=rf"{path.name}.*schema_version '{version}'.*reads \['1', '2', '3'\]"):
             read_trial_info(path, check_data_crc=True)

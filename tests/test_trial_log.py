@@ -5,12 +5,13 @@ import dataclasses
 import json
 from pathlib import Path
 
+import numpy as np
 import pytest
 from mcap.reader import make_reader
 from typer.testing import CliRunner
 
 from study.cli import app
-from study.log_schema import STATE_WIDTHS, TOPIC_OUTCOME, TOPIC_STATE, decoder_factories
+from study.log_schema import DERIVED_STATE_FIELDS, STATE_WIDTHS, TOPIC_OUTCOME, TOPIC_STATE, decoder_factories
 from study.trial import TrialSpec, run_trial
 
 pytestmark = pytest.mark.slow  # every test here runs full trials or studies
@@ -46,9 +47,10 @@ def test_trial_writes_a_valid_mcap_with_its_outcome(tmp_path, method, food):
     blocks = messages[TOPIC_STATE]
     n = sum(b.n for b in blocks)
     assert n == pytest.approx(result.duration_s / 0.001, abs=2)
-    for b in blocks[:3]:
-        for name, width in STATE_WIDTHS.items():
-            assert len(getattr(b, name)) == width * b.n
+    for b in blocks[:3]:  # every stored field, n samples of its width and dtype
+        stored = {c.name: len(c.data) // (c.width * np.dtype(c.dtype).itemsize) for c in b.columns}
+        assert stored == {name: b.n for name in STATE_WIDTHS if name not in DERIVED_STATE_FIELDS}
+        assert {c.name: c.width for c in b.columns} == {k: w for k, w in STATE_WIDTHS.items() if k in stored}
     assert {"/tf", "/events", "/plan/fork"} <= set(messages)
     assert any(a.name == "scene.xml" for a in _attachments(path))
 

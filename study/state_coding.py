@@ -1,0 +1,44 @@
+"""A field's samples as bytes that compress, and back, losslessly (log schema 3).
+
+A field of width w over m samples is coded scalar channel by scalar channel: each value's bit
+pattern (float32 as a 4-byte integer, float64 as 8, uint32 as 4) is differenced `delta_order`
+times along time with wrap-around integer arithmetic, the differences are zigzagged (small
+negative numbers become small positive ones), and the bytes are shuffled so that all least
+significant bytes of a channel come first, then the next ones (w channels x k byte planes x m).
+Smooth signals then leave runs of zero bytes for the chunk's zstd; nothing is rounded, so
+decoding gives back every bit, NaNs included. This is the delta + shuffle idea of Blosc and HDF5's
+shuffle filter.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+_SIGNED = {4: np.int32, 8: np.int64}
+_UNSIGNED = {4: np.uint32, 8: np.uint64}
+
+
+def encode_column(values: np.ndarray, dtype: str, delta_order: int) -> bytes:
+    """(m, w) samples, stored as numpy `dtype` ("<f4", "<f8" or "<u4"), to the column's bytes."""
+    k = np.dtype(dtype).itemsize
+    m, w = values.shape
+    bits = np.ascontiguousarray(np.asarray(values).astype(dtype).T).view(_SIGNED[k])  # (w, m)
+    for _ in range(delta_order):
+        bits = np.diff(bits, axis=1, prepend=_SIGNED[k](0))
+    zigzag = (bits << 1) ^ (bits >> (8 * k - 1))
+    planes = zigzag.view(np.uint8).reshape(w, m, k).transpose(0, 2, 1)
+    return np.ascontiguousarray(planes).tobytes()
+
+
+def decode_column(data: bytes, dtype: str, width: int, delta_order: int) -> np.ndarray:
+    """The column's bytes back to (m, width) samples of `dtype`."""
+    k = np.dtype(dtype).itemsize
+    if width <= 0 or len(data) % (width * k):
+        raise ValueError(f"{len(data)} bytes are not a whole number of {width} x {k}-byte samples")
+    m = len(data) // (width * k)
+    planes = np.frombuffer(data, dtype=np.uint8).reshape(width, k, m)
+    zigzag = np.ascontiguousarray(planes.transpose(0, 2, 1)).view(_UNSIGNED[k])[..., 0]  # (w, m)
+    bits = ((zigzag >> 1) ^ (_UNSIGNED[k](0) - (zigzag & 1))).view(_SIGNED[k])
+    for _ in range(delta_order):
+        bits = np.cumsum(bits, axis=1, dtype=_SIGNED[k])
+    return np.ascontiguousarray(bits.T).view(dtype)
