@@ -1,5 +1,6 @@
-"""`bitelab inspect` and `bitelab replay`: look at a trial file in rerun, re-simulate it, or run a
-counterfactual with another controller. Registered on the main typer app by study.cli.
+"""`bitelab inspect`, `bitelab replay` and `bitelab export`: look at a trial file in rerun,
+re-simulate it, run a counterfactual with another controller, or copy a study's trial out as one
+self-contained file. Registered on the main typer app by study.cli.
 
 Imports of the heavy modules (rerun, the simulator) happen inside the commands, so that
 `bitelab --help` stays fast.
@@ -16,7 +17,29 @@ from study.cli_common import check_new_output_file, console, fail
 
 
 def register(app: typer.Typer) -> None:
-    """Add the `inspect` and `replay` commands to `app`."""
+    """Add the `inspect`, `replay` and `export` commands to `app`."""
+
+    @app.command("export")
+    def export_command(
+        trial: Path = typer.Argument(..., help="A trial's MCAP file, e.g. one of a study's trials/ files."),
+        out: Path = typer.Option(..., "--out", help="The self-contained copy to write (.mcap); must not exist yet."),
+    ) -> None:
+        """Copy a trial out of its study as one file that carries its scene and face texture inside."""
+        from study.log_reader import LogFileError, read_assets, read_trial_info
+        from study.recorder import export_trial
+
+        try:
+            read_assets(read_trial_info(trial))  # fail on a bad file or a missing asset before creating anything
+        except LogFileError as e:
+            fail(str(e))
+        if out.suffix != ".mcap":
+            fail(f"--out {str(out)!r} must name an .mcap file")
+        out = check_new_output_file(out, "--out")
+        try:
+            export_trial(trial, out)
+        except LogFileError as e:
+            fail(str(e))
+        console.print(f"wrote {out} ({out.stat().st_size / 1e6:.2f} MB), self-contained", markup=False, highlight=False)
 
     @app.command("inspect")
     def inspect_command(

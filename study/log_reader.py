@@ -11,6 +11,7 @@ The format is described in docs/log-format.md.
 
 from __future__ import annotations
 
+import hashlib
 import json
 import struct
 import zlib
@@ -33,6 +34,8 @@ MCAP_MAGIC = b"\x89MCAP0\r\n"
 TRIAL_RECORD = "bitelab.trial"
 OUTCOME_RECORD = "bitelab.outcome"
 KNOWN_SCHEMA_VERSIONS = ("1", "2", SCHEMA_VERSION)  # 1: events without /events/fields; 2: StateBlock state
+ASSETS_RECORD = "bitelab.assets"  # attachment name -> sha256 of the ones kept in a study's assets/ folder
+ASSET_SEARCH_DEPTH = 3  # folders above a trial's own where assets/ may be (STUDY/P01/trials/T001.mcap: 2)
 # What replay and analysis need from the trial record (see docs/log-format.md).
 REQUIRED_TRIAL_KEYS = ("schema_version", "spec", "method", "food", "person", "controller", "phases", "timestep_s")
 
@@ -101,6 +104,7 @@ class TrialInfo:
     channels: dict[str, ChannelInfo]  # by topic
     attachment_names: tuple[str, ...]
     other_metadata: dict[str, dict] = field(default_factory=dict)  # any further metadata records, raw strings
+    assets: dict[str, str] = field(default_factory=dict)  # attachments kept in a study's assets/: name -> sha256
 
     @property
     def spec(self) -> dict:
@@ -277,8 +281,40 @@ def _info(r: _Reader) -> TrialInfo:
         raise LogFileError(path, f"has log schema_version {trial['schema_version']!r}; this bitelab reads "
                                  f"{list(KNOWN_SCHEMA_VERSIONS)}")
     outcome = _decode_record(path, OUTCOME_RECORD, meta.pop(OUTCOME_RECORD)) if OUTCOME_RECORD in meta else {}
+    assets = _decode_record(path, ASSETS_RECORD, meta.pop(ASSETS_RECORD)) if ASSETS_RECORD in meta else {}
     names = tuple(a.name for a in r.summary.attachment_indexes)
-    return TrialInfo(path, trial, outcome, _channels(r.summary), names, meta)
+    return TrialInfo(path, trial, outcome, _channels(r.summary), names, meta, assets)
+
+
+def asset_file_name(name: str, sha256: str) -> str:
+    """An asset's file in a study's assets/ folder: content-addressed, with its name for people."""
+    return f"{sha256}-{name}"
+
+
+def asset_sha256(file_name: str) -> str | None:
+    """The content hash an asset's file name (`asset_file_name`) promises; None for other files."""
+    digest, _, name = file_name.partition("-")
+    is_hex = len(digest) == 64 and all(c in "0123456789abcdef" for c in digest)
+    return digest if is_hex and name and not name.endswith(".partial") and ".corrupt" not in name else None
+
+
+def read_assets(info: TrialInfo) -> dict[str, bytes]:
+    """The attachments a trial keeps in its study's assets/ folder (the nearest one above the file,
+    up to ASSET_SEARCH_DEPTH folders up), each checked against its sha256."""
+    out = {}
+    for name, digest in info.assets.items():
+        file = asset_file_name(name, digest)
+        folders = list(info.path.resolve().parents)[:ASSET_SEARCH_DEPTH + 1]
+        found = next((f / "assets" / file for f in folders if (f / "assets" / file).is_file()), None)
+        if found is None:
+            raise LogFileError(info.path, f"keeps its {name} in a study's assets folder as {file}, and no assets/ "
+                                          f"folder beside it or up to {ASSET_SEARCH_DEPTH} folders above has it: "
+                                          "open it inside its study folder (from there `bitelab export` copies it out self-contained)")
+        data = found.read_bytes()
+        if hashlib.sha256(data).hexdigest() != digest:
+            raise LogFileError(info.path, f"its {name} ({found}) fails its sha256 check: the asset was changed or damaged")
+        out[name] = data
+    return out
 
 
 NO_DATA_CRC = "has no data-section CRC (written before bitelab wrote one): its metadata cannot be checked alone"
@@ -311,7 +347,10 @@ def verify_log(path: Path | str) -> None:
         r._check_attachment_crcs()
         for _ in r.iter_raw():
             pass
+        info = _info(r) if TRIAL_RECORD in r.metadata() else None
     _check_section_crcs(path)
+    if info is not None:
+        read_assets(info)
 
 
 FOOTER_BYTES = 1 + 8 + 8 + 8 + 4  # opcode, length, summary_start, summary_offset_start, summary_crc
@@ -446,7 +485,7 @@ def read_trial(path: Path | str, *, topics: Iterable[str] | None = None) -> Tria
     with _Reader(path) as r:
         info = _info(r)
         state = _read_state(r)
-        attachments = r.attachments()
+        attachments = {**r.attachments(), **read_assets(info)}
         wanted = None if topics is None else set(topics) - {TOPIC_STATE}
         other_topics = [t for t in info.channels if t != TOPIC_STATE and (wanted is None or t in wanted)]
         events, event_fields, plans, tf_rows, outcome_msg = [], [], [], {}, None
@@ -494,7 +533,7 @@ def read_trial(path: Path | str, *, topics: Iterable[str] | None = None) -> Tria
         a = np.asarray(rows, dtype=np.float64)
         frames[child] = FrameSeries(parent, a[:, 0], a[:, 1:4], a[:, 4:8])
     return TrialLog(info.path, info.trial, info.outcome, info.channels, info.attachment_names, info.other_metadata,
-                    state=state, events=tuple(events), plans=tuple(plans), frames=frames, outcome_message=outcome_msg,
+                    info.assets, state=state, events=tuple(events), plans=tuple(plans), frames=frames, outcome_message=outcome_msg,
                     attachments=attachments, messages=messages)
 
 

@@ -7,6 +7,7 @@ wall-clock time, host name or absolute path: the same seed gives the same bytes.
 
 from __future__ import annotations
 
+import hashlib
 import io
 import json
 import os
@@ -26,6 +27,7 @@ from mcap.writer import CompressionType
 from mcap.writer import Writer as McapWriter
 from mcap_protobuf.schema import register_schema
 
+from study.log_reader import ASSETS_RECORD, asset_file_name, read_assets, read_trial_info
 from study.log_schema import (DERIVED_STATE_FIELDS, STATE_BLOCK_TICKS, STATE_CODING, STATE_DTYPES, STATE_FIELDS,
                               TOPIC_EVENT_FIELDS, TOPIC_EVENTS, TOPIC_FACE, TOPIC_OUTCOME, TOPIC_PLAN, TOPIC_SCAN_IMAGE,
                               TOPIC_SCAN_POINTS, TOPIC_SCAN_RESULT, TOPIC_STATE, TOPIC_TF, TOPIC_WRIST_IMAGE, StateColumns)
@@ -126,6 +128,18 @@ class Writer:
     def add_metadata(self, name: str, data: dict[str, str]) -> None:
         self._mcap.add_metadata(name, data)
 
+    def copy_channels(self, summary) -> dict[int, int]:
+        """Register another file's schemas and channels (an mcap Summary) as they are; returns its
+        channel ids -> this file's."""
+        schema_ids = {sid: self._mcap.register_schema(s.name, s.encoding, s.data) for sid, s in summary.schemas.items()}
+        return {cid: self._mcap.register_channel(c.topic, c.message_encoding, schema_ids.get(c.schema_id, 0), c.metadata)
+                for cid, c in summary.channels.items()}
+
+    def add_raw_message(self, channel_id: int, data: bytes, log_time: int, publish_time: int, sequence: int = 0) -> None:
+        """An already encoded message on a channel of `copy_channels`."""
+        self._mcap.add_message(channel_id=channel_id, log_time=log_time, data=data, publish_time=publish_time,
+                               sequence=sequence)
+
     def add_attachment(self, *, name: str, media_type: str, data: bytes) -> None:
         self._mcap.add_attachment(create_time=0, log_time=0, name=name, media_type=media_type, data=data)
 
@@ -138,23 +152,57 @@ def partial_path(path: Path) -> Path:
     return path.with_name(f".{path.name}.partial")
 
 
+def _media_type(name: str) -> str:
+    return "application/xml" if name.endswith(".xml") else "application/octet-stream"
+
+
+def write_atomic(path: Path, data: bytes) -> None:
+    """Write a file whole or not at all: a temporary of this process beside it, synced, renamed."""
+    path = Path(path)
+    tmp = path.with_name(f".{path.name}.{os.getpid()}.partial")
+    with open(tmp, "wb") as f:
+        f.write(data)
+        f.flush()
+        os.fsync(f.fileno())
+    os.replace(tmp, path)
+
+
+def store_asset(assets_dir: Path, name: str, data: bytes) -> str:
+    """Keep `data` once in `assets_dir` under its content's sha256 (a file already there holds the
+    same content and is left as it is); returns the hex digest."""
+    digest = hashlib.sha256(data).hexdigest()
+    target = Path(assets_dir) / asset_file_name(name, digest)
+    if not target.exists():
+        target.parent.mkdir(parents=True, exist_ok=True)
+        write_atomic(target, data)
+    return digest
+
+
 def write_trial_mcap(path: Path, *, metadata: dict[str, dict], state: StateBuffer,
                      body_poses: BodyPoses,
                      plans: list[tuple[float, np.ndarray, np.ndarray]], events: list,
                      outcome: dict, scene_xml: str, attachments: dict[str, bytes] | None = None,
-                     perception: list[dict] | None = None) -> None:
+                     perception: list[dict] | None = None, assets_dir: Path | None = None,
+                     shared: tuple[str, ...] = ()) -> None:
     """Write the trial file atomically. `metadata` maps record names to JSON-able dicts; `events`
-    are controller.types.Event (or (t_s, kind, detail) tuples, without fields)."""
+    are controller.types.Event (or (t_s, kind, detail) tuples, without fields). With `assets_dir`
+    (a study's), the attachments named in `shared` (what many trials carry alike: the scene, the
+    face texture) are kept there once by content hash, and the file names them in its
+    ASSETS_RECORD instead of carrying them."""
     path = Path(path)
     tmp = partial_path(path)
+    files = {"scene.xml": scene_xml.encode(), **(attachments or {})}
+    shared_digests = {}
+    if assets_dir is not None:
+        shared_digests = {name: store_asset(assets_dir, name, files[name]) for name in shared}
     try:
         with open(tmp, "wb") as f:
             w = Writer(f)
-            for name, record in metadata.items():
+            for name, record in {**metadata, **({ASSETS_RECORD: shared_digests} if shared_digests else {})}.items():
                 w.add_metadata(name, {k: json.dumps(v, sort_keys=True) for k, v in record.items()})
-            w.add_attachment(name="scene.xml", media_type="application/xml", data=scene_xml.encode())
-            for name, data in (attachments or {}).items():
-                w.add_attachment(name=name, media_type="application/octet-stream", data=data)
+            for name, data in files.items():
+                if name not in shared_digests:
+                    w.add_attachment(name=name, media_type=_media_type(name), data=data)
             _write_state(w, state)
             for rec in perception or []:
                 _write_perception(w, rec)
@@ -199,8 +247,10 @@ def _write_state(w: Writer, state: StateBuffer) -> None:
 
 
 def _write_transforms(w: Writer, body_poses: BodyPoses) -> None:
-    messages = encode_frame_transforms(body_poses.t_s, "world", body_poses.names, body_poses.p_world_m,
-                                       body_poses.quat_wxyz)
+    """/tf for viewers, its values rounded to float32 (0.1 um, 1e-7 rad: below anything drawn), which
+    halves what the channel takes compressed; the 1 kHz state keeps the poses the analysis uses."""
+    as_float32 = [np.asarray(a, dtype=np.float32).astype(np.float64) for a in (body_poses.p_world_m, body_poses.quat_wxyz)]
+    messages = encode_frame_transforms(body_poses.t_s, "world", body_poses.names, *as_float32)
     for t_s, data in zip(body_poses.t_s, messages):
         w.write_message(TOPIC_TF, encoded(FrameTransforms, data), log_time=_ns(t_s), publish_time=_ns(t_s))
 
@@ -255,3 +305,36 @@ def _write_perception(w: Writer, rec: dict) -> None:
         w.write_json(TOPIC_SCAN_RESULT, "bitelab.ScanResult", summary, t_ns)
     else:
         w.write_json(TOPIC_FACE, "bitelab.FaceDetection", summary, t_ns)
+
+
+def export_trial(src: Path, dst: Path) -> None:
+    """A self-contained copy of a trial file: the attachments it keeps in its study's assets/ folder
+    carried inside again, everything else record for record (written atomically, CRCs on)."""
+    from mcap.reader import make_reader
+
+    src, dst = Path(src), Path(dst)
+    info = read_trial_info(src)
+    assets = read_assets(info)
+    with open(src, "rb") as f:
+        reader = make_reader(f, validate_crcs=True)
+        summary = reader.get_summary()
+        metadata = [(m.name, dict(m.metadata)) for m in reader.iter_metadata() if m.name != ASSETS_RECORD]
+        attachments = [(a.name, a.media_type, bytes(a.data)) for a in reader.iter_attachments()]
+        messages = [(channel.id, bytes(m.data), m.log_time, m.publish_time, m.sequence)
+                    for _, channel, m in reader.iter_messages(log_time_order=False)]
+    tmp = partial_path(dst)
+    try:
+        with open(tmp, "wb") as f:
+            w = Writer(f)
+            channel_ids = w.copy_channels(summary)
+            for name, record in metadata:
+                w.add_metadata(name, record)
+            for name, media_type, data in attachments + [(n, _media_type(n), d) for n, d in assets.items()]:
+                w.add_attachment(name=name, media_type=media_type, data=data)
+            for cid, data, log_time, publish_time, sequence in messages:
+                w.add_raw_message(channel_ids[cid], data, log_time, publish_time, sequence)
+            w.finish()
+        os.replace(tmp, dst)
+    except BaseException:
+        tmp.unlink(missing_ok=True)
+        raise

@@ -63,6 +63,8 @@ from study.protocol import (HEAD_MOVEMENT_SCALE, PlannedTrial, Protocol, Protoco
                             ParticipantPlan, check_participant_id, check_participant_ids, make_plan,
                             protocol_from_tables)
 from study.questionnaire import Observation
+from study.log_reader import asset_sha256
+from study.recorder import store_asset, write_atomic
 
 STUDY_FILE = "study.toml"
 SESSION_FILE = "session.mcap"
@@ -126,6 +128,12 @@ class Study:
                              f"{list(self.participant_ids)}")
         return self.root / pid
 
+    @property
+    def assets_dir(self) -> Path:
+        """What every trial file of the study would carry alike (the scenes, the face texture), kept
+        once by content hash; the trial files name them (docs/log-format.md)."""
+        return self.root / "assets"
+
 
 def data_digests() -> dict[str, str]:
     out = {}
@@ -158,7 +166,7 @@ def create_study(root: Path, protocol: Protocol, seed: int, *, mode: str = "virt
     header = ("# A bitelab study folder: the protocol this study runs (data/study.toml as resolved when it\n"
               "# began, with the command line's overrides), its seed and participants. `bitelab study resume`\n"
               "# reads it; editing it changes the plan of trials already recorded, so do not.\n")
-    _write_atomic(root / STUDY_FILE, (header + tomli_w.dumps(tables)).encode())
+    write_atomic(root / STUDY_FILE, (header + tomli_w.dumps(tables)).encode())
     return study
 
 
@@ -194,15 +202,6 @@ def open_study(root: Path) -> Study:
                  dict(run["data_sha256"]), tuple(warnings))
 
 
-def _write_atomic(path: Path, data: bytes) -> None:
-    tmp = path.with_name(f".{path.name}.partial")
-    with open(tmp, "wb") as f:
-        f.write(data)
-        f.flush()
-        os.fsync(f.fileno())
-    os.replace(tmp, path)
-
-
 def _aside_name(path: Path) -> Path:
     target = path.with_name(path.name + ".corrupt")
     n = 0
@@ -219,6 +218,27 @@ def move_aside(path: Path) -> Path:
     return target
 
 
+def prepare_assets(study: Study) -> list[Path]:
+    """Make the study's assets/ whole before its trials run or are checked: a file whose content
+    no longer matches the hash in its name is moved aside (NAME.corrupt), and the assets of the
+    protocol's foods are written where missing (they are the same bytes every time). Returns what
+    was moved aside."""
+    from sim.food import load_foods
+    from study.trial import shared_assets
+
+    moved = []
+    if study.assets_dir.is_dir():
+        for path in sorted(study.assets_dir.iterdir()):
+            digest = asset_sha256(path.name)
+            if digest and path.is_file() and hashlib.sha256(path.read_bytes()).hexdigest() != digest:
+                moved.append(move_aside(path))
+    foods = load_foods()
+    for food in study.protocol.foods:
+        for name, data in shared_assets(foods[food]).items():
+            store_asset(study.assets_dir, name, data)
+    return moved
+
+
 # ----------------------------------------------------------------------------------- journal
 class Journal:
     """Append-only JSON lines; a torn last line (a kill mid-write) is moved aside on open."""
@@ -231,9 +251,9 @@ class Journal:
         raw = self.path.read_bytes()
         good, _, tail = raw.rpartition(b"\n")
         if tail:  # no newline at the end: the last write did not finish; keep its bytes aside
-            _write_atomic(_aside_name(self.path), tail)
+            write_atomic(_aside_name(self.path), tail)
             raw = good + b"\n" if good else b""
-            _write_atomic(self.path, raw)
+            write_atomic(self.path, raw)
         for n, line in enumerate(raw.splitlines(), start=1):
             try:
                 record = json.loads(line)
@@ -502,7 +522,7 @@ def run_participant(study: Study, pid: str, *, confirm: ConfirmFn = confirm_all,
                     participant.before_trial(pt.label, pt.food, pt.index, n_trials, pt.extra)
                     participant_confirm = (lambda stage, _pt=pt: confirm(stage, _pt))
                     result = run_trial(spec, path, confirm=participant_confirm, methods=methods, foods=foods,
-                                       params=params, trust=trust)
+                                       params=params, trust=trust, assets_dir=study.assets_dir)
                     ran = True
                     n_run += 1
                     fresh = trial_record(pplan, pt, outcome=result.outcome.outcome, cause=result.outcome.cause,
@@ -595,6 +615,8 @@ def run_study(study: Study, participants: Sequence[str] | None = None, *, jobs: 
     for pid in pids:
         study.participant_dir(pid)
     emit = on_event or (lambda event: None)
+    for path in prepare_assets(study):  # before any worker runs, so that none of them writes an asset
+        emit({"event": "asset_moved_aside", "path": str(path)})
     if jobs < 1:
         raise ValueError(f"jobs={jobs} must be >= 1")
     if jobs == 1 or len(pids) <= 1:

@@ -179,9 +179,12 @@ def _execute(study, pids: list[str], *, jobs: int, yes: bool, view: bool = False
     """Run the participants, with progress, a summary, and a clean exit on Ctrl-C."""
     from bitelab_data import DataFileError
     from study.questionnaire import TerminalParticipant, ask_until_valid, parse_yes_no
-    from study.session import confirm_all, participant_progress, run_study
+    from study.session import confirm_all, participant_progress, prepare_assets, run_study
     for w in study.warnings:
         console.print(f"[yellow]warning:[/] {w}")
+    for path in prepare_assets(study):  # (before the trial files are checked: they name the assets)
+        console.print(f"[yellow]warning:[/] a damaged shared asset was moved aside to {path} and written again",
+                      highlight=False)
     counts = {pid: participant_progress(study, pid, check_files=True) for pid in pids}
     done_trials = {(pid, index) for pid, (indices, _) in counts.items() for index in indices}
     done, total = len(done_trials), sum(n for _, n in counts.values())

@@ -57,6 +57,12 @@ class TrialResult:
     experience: dict[str, float]
 
 
+def shared_assets(food: FoodSpec) -> dict[str, bytes]:
+    """The attachments every trial of `food` carries alike (the scene, the face texture): a study
+    keeps them once in its assets/ folder."""
+    return {"scene.xml": scene_xml(food).encode(), TEXTURE_FILE: face_png_bytes()}
+
+
 def default_confirm(_: str) -> bool:
     return True
 
@@ -64,8 +70,10 @@ def default_confirm(_: str) -> bool:
 def run_trial(spec: TrialSpec, out: Path | None, *, confirm: Callable[[str], bool] = default_confirm,
               methods: dict[str, MethodConfig] | None = None, foods: dict[str, FoodSpec] | None = None,
               params: ControllerParams | None = None, person: PersonParams | None = None,
-              perception: str | None = None, trust: float | None = None, head_track=None) -> TrialResult:
-    """Run one bite transfer and, if `out` is given, write its MCAP there.
+              perception: str | None = None, trust: float | None = None, head_track=None,
+              assets_dir: Path | None = None) -> TrialResult:
+    """Run one bite transfer and, if `out` is given, write its MCAP there (with `assets_dir`, a
+    study's, the scene and the face texture are kept there once instead of in the file).
 
     perception: "camera" (rendered images, real detectors), "ground_truth", or "caregiver"; by
     default the method's feeder decides (robot -> camera, caregiver -> caregiver)."""
@@ -144,7 +152,7 @@ def run_trial(spec: TrialSpec, out: Path | None, *, confirm: Callable[[str], boo
                          scene_xml=scene_xml(food),
                          attachments={TEXTURE_FILE: face_png_bytes(),
                                       **({"head_track.csv": head_track.to_csv().encode()} if head_track is not None else {})},
-                         perception=perception_records)
+                         perception=perception_records, assets_dir=assets_dir, shared=tuple(shared_assets(food)))
     return TrialResult(spec, outcome, tuple(events), state_t_s, Path(out) if out else None, experience)
 
 

@@ -17,6 +17,7 @@ from conftest import tiny_protocol_toml
 from typer.testing import CliRunner
 
 from study.cli import app
+from study.log_reader import LogFileError, read_trial, read_trial_info, verify_log
 from study.protocol import load_protocol
 from study.session import (JOURNAL_FILE, STUDY_FILE, create_study, inspect_trial_file, open_study, read_session)
 
@@ -122,19 +123,52 @@ def test_a_killed_study_resumes_to_the_same_files_as_a_straight_run(straight, tm
 
 
 @pytest.mark.slow
-def test_resume_finds_a_byte_flipped_in_an_attachment_and_runs_that_trial_again(straight, tmp_path):
+def test_the_trials_keep_scene_and_face_once_in_the_studys_assets(straight, tmp_path):
+    trial_files = sorted(straight.glob("P*/trials/*.mcap"))
+    assets = sorted(p.name for p in (straight / "assets").iterdir())
+    assert sorted(a.split("-", 1)[1] for a in assets) == ["bitelab_face.png", "scene.xml"]  # one food in the tiny protocol
+    for path in trial_files:
+        info = read_trial_info(path)
+        assert info.attachment_names == () and set(info.assets) == {"scene.xml", "bitelab_face.png"}
+        assert sorted(f"{d}-{n}" for n, d in info.assets.items()) == assets
+        log = read_trial(path)
+        assert log.scene_xml().startswith("<mujoco") and set(log.attachments) == {"scene.xml", "bitelab_face.png"}
+    # a trial copied out alone names what it misses; `bitelab export` makes it self-contained
+    alone = tmp_path / "alone" / "T.mcap"
+    alone.parent.mkdir()
+    shutil.copy(trial_files[0], alone)
+    with pytest.raises(LogFileError, match=r"T\.mcap: keeps its scene\.xml in a study's assets folder"):
+        read_trial(alone)
+    result = run_cli("export", str(alone), "--out", str(tmp_path / "x.mcap"))
+    assert result.exit_code == 2 and "assets folder" in result.output
+    exported = tmp_path / "exported.mcap"
+    result = run_cli("export", str(trial_files[0]), "--out", str(exported))
+    assert result.exit_code == 0, result.output
+    verify_log(exported)
+    a, b = read_trial(exported), read_trial(trial_files[0])
+    assert a.assets == {} and set(a.attachment_names) == {"scene.xml", "bitelab_face.png"}
+    assert a.attachments == b.attachments and a.outcome == b.outcome and a.trial == b.trial
+    assert all(a.state[k].tobytes() == b.state[k].tobytes() for k in b.state)
+    assert [e.message for e in a.events] == [e.message for e in b.events]
+    again = run_cli("export", str(trial_files[0]), "--out", str(exported))
+    assert again.exit_code == 2 and "already exists" in again.output
+
+
+@pytest.mark.slow
+def test_resume_finds_a_damaged_shared_asset_and_writes_it_again_without_rerunning(straight, tmp_path):
     out = tmp_path / "copy"
     shutil.copytree(straight, out)
-    first = sorted((out / "P01" / "trials").glob("*.mcap"))[0]
-    data = bytearray(first.read_bytes())
-    data[data.find(b"<mujoco") + 500] ^= 0x01  # inside the scene.xml attachment: no chunk holds it
-    first.write_bytes(bytes(data))
+    scene = next((out / "assets").glob("*-scene.xml"))
+    data = bytearray(scene.read_bytes())
+    data[500] ^= 0x01
+    scene.write_bytes(bytes(data))
+    with pytest.raises(LogFileError, match="fails its sha256 check"):
+        verify_log(next(out.glob("P01/trials/*.mcap")))
     result = run_cli("study", "resume", str(out), "--yes")
     assert result.exit_code == 0, result.output
-    assert "(1 to run)" in result.output, result.output  # the damaged file is found before the header
-    assert all(int(a) <= int(b) for a, b in re.findall(r"\b(\d+)/(\d+)\b", result.output))  # no "12/10"
+    assert "moved aside" in result.output and "(0 to run)" in result.output, result.output
     resumed = files(out)
-    assert sorted(k for k in resumed if ".corrupt" in k) == [f"P01/trials/{first.name}.corrupt"]
+    assert sorted(k for k in resumed if ".corrupt" in k) == [f"assets/{scene.name}.corrupt"]
     assert {k: v for k, v in resumed.items() if ".corrupt" not in k} == files(straight)
 
 
