@@ -23,9 +23,9 @@ import math
 import numpy as np
 from numba import njit
 
+from bitelab_data.jit import JIT
 from controller.config import ImpedanceParams
 
-JIT = dict(cache=True, nogil=True)
 
 
 def _offsets(layout: tuple[tuple[str, tuple[int, ...]], ...]) -> dict[str, tuple[int, int, tuple[int, ...]]]:

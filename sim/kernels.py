@@ -17,7 +17,7 @@ import math
 import numpy as np
 from numba import njit
 
-JIT = dict(cache=True, nogil=True)
+from bitelab_data.jit import JIT
 
 
 def _offsets(layout: tuple[tuple[str, int], ...]) -> dict[str, tuple[int, int]]:
@@ -33,7 +33,7 @@ SIM_LAYOUT = _offsets((
     ("q_arm_rad", 7), ("dq_arm_rad_s", 7), ("q_wrist_rad", 2), ("T_world_fork", 16), ("J_world_fork_arm", 42),
     ("v_world_fork", 6), ("ft_reading", 6), ("R_world_ft", 9), ("p_world_ft_m", 3), ("quat_world_fork", 4),
     # the trial's sensor and actuator constants, and the servos' moving set point
-    ("ft_bias", 6), ("ft_noise_std", 6), ("torque_limit_Nm", 7), ("servo_setpoint_rad", 2), ("servo_max_step_rad", 1),
+    ("ft_bias", 6), ("ft_noise_std", 6), ("ft_counts_per_unit", 6), ("torque_limit_Nm", 7), ("servo_setpoint_rad", 2), ("servo_max_step_rad", 1),
     # the food's hold: retention, lateral factor, fragile (0/1), break force, the bite's grip; outputs
     ("retention_N", 1), ("lateral_factor", 1), ("fragile", 1), ("break_force_N", 1), ("grip_N", 1),
     ("pull_off_force_N", 1), ("food_broken", 1), ("weld_events", 4),
@@ -55,6 +55,7 @@ _Q, _DQ, _QW = SIM_LAYOUT["q_arm_rad"][0], SIM_LAYOUT["dq_arm_rad_s"][0], SIM_LA
 _T, _J, _V = SIM_LAYOUT["T_world_fork"][0], SIM_LAYOUT["J_world_fork_arm"][0], SIM_LAYOUT["v_world_fork"][0]
 _FT, _RFT, _PFT = SIM_LAYOUT["ft_reading"][0], SIM_LAYOUT["R_world_ft"][0], SIM_LAYOUT["p_world_ft_m"][0]
 _QUAT, _BIAS, _STD = SIM_LAYOUT["quat_world_fork"][0], SIM_LAYOUT["ft_bias"][0], SIM_LAYOUT["ft_noise_std"][0]
+_CPU = SIM_LAYOUT["ft_counts_per_unit"][0]
 _TLIM, _SERVO, _SERVO_STEP = SIM_LAYOUT["torque_limit_Nm"][0], SIM_LAYOUT["servo_setpoint_rad"][0], SIM_LAYOUT["servo_max_step_rad"][0]
 _RET, _LAT, _FRAG = SIM_LAYOUT["retention_N"][0], SIM_LAYOUT["lateral_factor"][0], SIM_LAYOUT["fragile"][0]
 _BREAK, _GRIP, _PULL = SIM_LAYOUT["break_force_N"][0], SIM_LAYOUT["grip_N"][0], SIM_LAYOUT["pull_off_force_N"][0]
@@ -102,8 +103,8 @@ def read_sensors(qpos, qvel, site_xpos, site_xmat, xanchor, xaxis, sensordata, i
 
     The fork-tip Jacobian is built from the hinge axes and anchors (each column [axis x (p_tip -
     anchor); axis]), which is what mj_jacSite computes for this chain of hinges. The F/T reading
-    is the ATI convention (the wrench the fork side applies to the sensor) plus bias and noise:
-    `noise_row` (6,) is this tick's standard-normal draw."""
+    is the ATI convention (the wrench the fork side applies to the sensor) plus bias and noise,
+    in whole counts (sim.ft_sensor): `noise_row` (6,) is this tick's standard-normal draw."""
     tip, ft = index[_I_TIP], index[_I_FT]
     for i in range(7):
         arrays[_Q + i] = qpos[index[_I_ARM_Q + i]]
@@ -135,8 +136,11 @@ def read_sensors(qpos, qvel, site_xpos, site_xmat, xanchor, xaxis, sensordata, i
                 arrays[_J + 7 * r + c] = col[r]
     fa, ta = index[_I_FADR], index[_I_TADR]
     for i in range(3):
-        arrays[_FT + i] = -sensordata[fa + i] + arrays[_BIAS + i] + noise_row[i] * arrays[_STD + i]
-        arrays[_FT + 3 + i] = -sensordata[ta + i] + arrays[_BIAS + 3 + i] + noise_row[3 + i] * arrays[_STD + 3 + i]
+        force = -sensordata[fa + i] + arrays[_BIAS + i] + noise_row[i] * arrays[_STD + i]
+        torque = -sensordata[ta + i] + arrays[_BIAS + 3 + i] + noise_row[3 + i] * arrays[_STD + 3 + i]
+        # (+ 0.0: a count of zero is +0, never -0, so that the value is exactly count / counts_per_unit)
+        arrays[_FT + i] = (np.rint(force * arrays[_CPU + i]) + 0.0) / arrays[_CPU + i]
+        arrays[_FT + 3 + i] = (np.rint(torque * arrays[_CPU + 3 + i]) + 0.0) / arrays[_CPU + 3 + i]
 
 
 @njit(**JIT)

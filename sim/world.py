@@ -180,7 +180,7 @@ class FeedingSim:
                    arm_act=self.ids.arm_act, wrist_act=self.ids.wrist_act, tip_site=self.ids.tip_site, ft_site=self.ids.ft_site,
                    fork_body=self.ids.fork_body, eq_fork_food=self.ids.eq_fork_food, eq_jaw_food=self.ids.eq_jaw_food,
                    force_adr=m.sensor("ft_force").adr[0], torque_adr=m.sensor("ft_torque").adr[0])
-        self._fill(self.arrays, SIM_LAYOUT, ft_noise_std=ft_model.noise_std(),
+        self._fill(self.arrays, SIM_LAYOUT, ft_noise_std=ft_model.noise_std(), ft_counts_per_unit=ft_model.counts_per_unit(),
                    torque_limit_Nm=m.actuator_ctrlrange[self.ids.arm_act, 1],
                    servo_max_step_rad=SERVO_SPEED_LIMIT_RAD_S * m.opt.timestep,
                    lateral_factor=LATERAL_RETENTION_FACTOR, fragile=float(food.fragile),

@@ -23,11 +23,12 @@ from typing import Callable
 
 import mujoco
 import numpy as np
+from llvmlite import ir
 from numba import carray, njit, types
 from numba.core import cgutils
 from numba.extending import intrinsic
-from llvmlite import ir
 
+from bitelab_data.jit import JIT
 import controller.compiled as control_kernels
 import sim.kernels as sim_kernels
 import study.recorder as recorder
@@ -58,7 +59,6 @@ def _drop_stale_cache(dependencies) -> None:
 
 _drop_stale_cache((control_kernels, sim_kernels, recorder))
 
-JIT = dict(cache=True, nogil=True)
 STOPPED = (Phase.SAFETY_STOP, Phase.ESTOP)  # held by FeedingController.hold_command
 WELD_EVENT = 2  # robot_tick's return bit: check_welds left an event in the sim's arrays
 NOISE_LOW = 4  # ... the pre-drawn F/T noise is about to run out

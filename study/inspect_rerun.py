@@ -312,7 +312,22 @@ def force_in_mouth_frame(log: TrialLog) -> np.ndarray:
     return np.einsum("nji,nj->ni", R, f)
 
 
-def log_force(rec: rr.RecordingStream, log: TrialLog) -> None:
+def force_axis_range_N(f_mouth_N: np.ndarray, bite_N: float, stop_N: float) -> tuple[float, float]:
+    """The force plot's y range: the signals and the bite threshold with a margin, and the stop
+    line only when the force comes near it (the stop at 3 N would squeeze a 0.75 N trial into
+    the bottom fifth)."""
+    f = f_mouth_N[np.isfinite(f_mouth_N).all(axis=1)] if len(f_mouth_N) else np.zeros((1, 3))
+    norm = np.linalg.norm(f, axis=1) if len(f) else np.zeros(1)
+    hi = max(float(f.max(initial=0.0)), float(norm.max(initial=0.0)), bite_N)
+    lo = min(float(f.min(initial=0.0)), -bite_N)
+    if hi > 0.6 * stop_N:
+        hi = max(hi, stop_N)
+    return 1.15 * lo, 1.15 * hi
+
+
+def log_force(rec: rr.RecordingStream, log: TrialLog) -> tuple[float, float]:
+    """The mouth-frame force, its norm, the bite threshold and the stop line; returns the y range
+    the force view shows (`force_axis_range_N`)."""
     c = log.trial.get("controller", {})
     bite = float(c.get("bite_force_threshold_N", 0.3))
     stop = float(c.get("safety_force_limit_N", 3.0))
@@ -330,6 +345,7 @@ def log_force(rec: rr.RecordingStream, log: TrialLog) -> None:
                      columns=rr.Scalars.columns(scalars=np.array([[bite, -bite], [bite, -bite]])))
     rec.log("force/safety_stop", rr.SeriesLines(names=[f"{stop} N stop"], colors=[COLOR_STOP], widths=1.5), static=True)
     rec.send_columns("force/safety_stop", indexes=_time(ends), columns=rr.Scalars.columns(scalars=np.array([stop, stop])))
+    return force_axis_range_N(f, bite, stop)
 
 
 def log_phase(rec: rr.RecordingStream, log: TrialLog) -> None:
@@ -557,11 +573,11 @@ def log_face_detection(rec: rr.RecordingStream, log: TrialLog, image_root: str) 
     return drawn
 
 
-def log_scan(rec: rr.RecordingStream, log: TrialLog, bodies: dict[str, str]) -> str | None:
+def log_scan(rec: rr.RecordingStream, log: TrialLog, bodies: dict[str, str]) -> tuple[str, str] | None:
     """The scan's point cloud with its axis-aligned bounding box. A world-frame cloud with the fork's
     pose in the scan result is shown in the fork-tip frame (world/fork_tip/scan), where the paper
-    takes the box; returns the scan's entity path."""
-    entity = None
+    takes the box; returns the scan's entity path and the box's size as text."""
+    entity, box_text = None, ""
     for m in log.messages.get(TOPIC_SCAN_POINTS, []):
         if m.schema_name != "foxglove.PointCloud":
             continue
@@ -586,10 +602,12 @@ def log_scan(rec: rr.RecordingStream, log: TrialLog, bodies: dict[str, str]) -> 
         else:
             continue
         size_mm = 1000 * (hi - lo)
-        rec.log(f"{entity}/bbox", rr.Boxes3D(mins=[lo], sizes=[hi - lo], colors=[(255, 60, 60)],
-                                             labels=[f"{size_mm[0]:.1f} x {size_mm[1]:.1f} x {size_mm[2]:.1f} mm"]))
+        box_text = f"{size_mm[0]:.1f} x {size_mm[1]:.1f} x {size_mm[2]:.1f} mm"
+        # (the label is kept but not drawn: in the scene it lies over the mouth's; the scan view's title says it)
+        rec.log(f"{entity}/bbox", rr.Boxes3D(mins=[lo], sizes=[hi - lo], colors=[(255, 60, 60)], labels=[box_text],
+                                             show_labels=False))
     rec.reset_time()
-    return entity
+    return (entity, box_text) if entity is not None else None
 
 
 # ------------------------------------------------------------------------------------------- all of it
@@ -603,6 +621,8 @@ class LoggedTrial(NamedTuple):
     scan_depth_view: str | None
     scan_cloud_view: str | None
     has_scene: bool  # the MJCF attachment compiled, bodies are drawn with their geometry
+    force_range_N: tuple[float, float] | None = None  # the force view's y range (None: the viewer's own)
+    scan_box_text: str = ""  # the scan box's size, for the scan view's title
 
 
 def log_trial(rec: rr.RecordingStream, log: TrialLog) -> LoggedTrial:
@@ -616,7 +636,7 @@ def log_trial(rec: rr.RecordingStream, log: TrialLog) -> LoggedTrial:
     log_mouth(rec, log)
     log_paths(rec, log)
     log_target(rec, log)
-    log_force(rec, log)
+    force_range = log_force(rec, log)
     log_phase(rec, log)
     log_gains(rec, log)
     log_status(rec, log)
@@ -624,9 +644,12 @@ def log_trial(rec: rr.RecordingStream, log: TrialLog) -> LoggedTrial:
     log_summary(rec, log)
     views = log_camera_images(rec, log)
     face_drawn = log_face_detection(rec, log, views.get("wrist", "camera/wrist"))
-    scan = log_scan(rec, log, bodies)
+    scan, box_text = log_scan(rec, log, bodies) or (None, "")
     wrist = views.get("wrist", "camera/wrist" if face_drawn else None)
-    return LoggedTrial(wrist, views.get("scan"), views.get("scan_depth"), scan, model is not None)
+    if "food" in bodies:  # a label on the food itself: small, and among the tines, it is hard to find
+        rec.log(f"{bodies['food']}/label", rr.Points3D([[0.0, 0.0, 0.0]], radii=0.001, colors=[(255, 140, 0)],
+                                                       labels=["food"]), static=True)
+    return LoggedTrial(wrist, views.get("scan"), views.get("scan_depth"), scan, model is not None, force_range, box_text)
 
 
 def trial_blueprint(logged: LoggedTrial | None = None) -> rrb.Blueprint:
@@ -641,18 +664,23 @@ def trial_blueprint(logged: LoggedTrial | None = None) -> rrb.Blueprint:
                         rrb.TextDocumentView(origin="trial", name="trial"))
     plots = rrb.Vertical(
         rrb.TimeSeriesView(origin="force", name="force at the mouth [N]: bite |F_y| > 0.3, stop |F| > 3",
-                           plot_legend=rrb.PlotLegend(corner="RightTop")),
+                           plot_legend=rrb.PlotLegend(corner="RightTop"),
+                           axis_y=rrb.ScalarAxis(range=logged.force_range_N) if logged.force_range_N else None),
         rrb.StateTimelineView(origin="phase", name="phase"),
-        rrb.Tabs(rrb.TimeSeriesView(origin="gains", name="gains (mouth frame)"),
+        rrb.Tabs(rrb.Vertical(rrb.TimeSeriesView(origin="gains/kP", name="kP (mouth frame)",
+                                                 plot_legend=rrb.PlotLegend(corner="LeftTop")),
+                              rrb.TimeSeriesView(origin="gains/kI_Hz", name="kI [Hz] (mouth frame)",
+                                                 plot_legend=rrb.PlotLegend(corner="LeftTop")), name="gains"),
                  rrb.TimeSeriesView(origin="status", name="person and food")),
-        row_shares=[3, 1, 2],
+        row_shares=[3, 1, 3],
     )
     columns = [rrb.Vertical(scene, log_tabs, row_shares=[3, 1]), plots]
     sensors = []
     if logged.wrist_view:
         sensors.append(rrb.Spatial2DView(origin=logged.wrist_view, name="wrist camera: face box and landmarks"))
     if logged.scan_cloud_view:
-        sensors.append(rrb.Spatial3DView(origin=logged.scan_cloud_view, name="scan: point cloud and its box"))
+        sensors.append(rrb.Spatial3DView(origin=logged.scan_cloud_view,
+                                         name=f"scan: point cloud and its box {logged.scan_box_text}".strip()))
     scan_2d = [rrb.Spatial2DView(origin=v, name=n) for v, n in ((logged.scan_image_view, "scan camera"),
                                                                 (logged.scan_depth_view, "scan depth")) if v]
     if scan_2d:

@@ -401,6 +401,7 @@ def columns_from_state_columns(blocks: list, path: Path | str = "<memory>") -> d
     """Decode StateColumns messages (schema 3) into {name: (N, width)} arrays of every STATE_FIELDS
     field, the derived ones recomputed (`derived_state`)."""
     parts: dict[str, list[np.ndarray]] = {name: [] for name, _, _, _ in STATE_FIELDS if name not in DERIVED_STATE_FIELDS}
+    dtypes = {name: STATE_DTYPES[typ] for name, typ, _, _ in STATE_FIELDS}
     for i, b in enumerate(blocks):
         n = int(b.n)
         seen = set()
@@ -409,6 +410,8 @@ def columns_from_state_columns(blocks: list, path: Path | str = "<memory>") -> d
                 continue  # a field this reader does not know (a newer writer's): left out
             try:
                 values = decode_column(c.data, c.dtype, int(c.width), int(c.delta_order))
+                if len(c.counts_per_unit):  # a sensor's counts: back to its unit, at the field's precision
+                    values = (values.astype(np.float64) / np.asarray(c.counts_per_unit)).astype(dtypes[c.name])
             except (ValueError, TypeError) as e:
                 raise LogFileError(path, f"{TOPIC_STATE} block {i} is corrupt: column {c.name!r}: {e}") from None
             if len(values) != n:

@@ -1,8 +1,9 @@
 """The trial log's topics and the compact protobuf messages for the 1 kHz controller state.
 
 `bitelab.StateColumns` (schema 3) carries `n` consecutive control ticks as one `Column` per
-field: the samples' bit patterns as integers, delta coded, zigzagged and byte shuffled, so that
-the chunk's zstd finds what is smooth in them (study.state_coding; docs/log-format.md). Fields,
+field: the samples' bit patterns as integers (or a sensor's own integer counts), delta coded,
+zigzagged and byte shuffled, so that the chunk's zstd finds what is smooth in them
+(study.state_coding; docs/log-format.md). Fields,
 widths and how each is stored are in STATE_FIELDS and STATE_CODING. `bitelab.StateBlock` is the
 older message (schemas 1 and 2: packed repeated fields, row-major), still read.
 The schemas are written into each MCAP file, so any protobuf-aware reader decodes them.
@@ -27,6 +28,8 @@ TOPIC_SCAN_IMAGE = "/camera/scan/image"  # foxglove.CompressedImage (JPEG), one 
 TOPIC_SCAN_POINTS = "/scan/points"  # foxglove.PointCloud, world frame, the kept food + tines points
 TOPIC_SCAN_RESULT = "/scan/result"  # JSON: boxes (fork and mouth frame), offsets, error vs ground truth
 TOPIC_FACE = "/face/detection"  # JSON: face box, 68 landmarks, mouth pixel, 3D mouth, error vs ground truth
+TOPIC_BODIES = "/bodies"  # /bodies/<body>: foxglove.PointCloud in the body's frame, once (t = 0): its surface, for viewers
+TOPIC_SCENE = "/scene"  # foxglove.SceneUpdate, once (t = 0): every body's primitives in its frame (Foxglove's 3D panel)
 
 # (name, protobuf type, width per tick, unit / meaning): the schema 1 and 2 StateBlock's fields
 LEGACY_STATE_FIELDS: tuple[tuple[str, str, int, str], ...] = (
@@ -114,6 +117,8 @@ def _build_state_columns_class():
     for number, (name, typ) in enumerate((("name", _T.TYPE_STRING), ("dtype", _T.TYPE_STRING), ("width", _T.TYPE_UINT32),
                                           ("delta_order", _T.TYPE_UINT32), ("data", _T.TYPE_BYTES)), start=1):
         col.field.add(name=name, number=number, type=typ, label=_OPTIONAL)
+    # a sensor's reading kept as its integer counts (dtype <i4): value = count / counts_per_unit, per channel
+    col.field.add(name="counts_per_unit", number=6, type=_T.TYPE_DOUBLE, label=_REPEATED)
     msg = fdp.message_type.add(name="StateColumns")
     msg.field.add(name="n", number=1, type=_T.TYPE_UINT32, label=_OPTIONAL)
     msg.field.add(name="columns", number=2, type=_T.TYPE_MESSAGE, type_name=".bitelab.Column", label=_REPEATED)

@@ -20,15 +20,17 @@ from foxglove_schemas_protobuf.FrameTransforms_pb2 import FrameTransforms
 from foxglove_schemas_protobuf.Log_pb2 import Log
 from foxglove_schemas_protobuf.PackedElementField_pb2 import PackedElementField
 from foxglove_schemas_protobuf.PointCloud_pb2 import PointCloud
-from foxglove_schemas_protobuf.Pose_pb2 import Pose
 from foxglove_schemas_protobuf.PosesInFrame_pb2 import PosesInFrame
+from foxglove_schemas_protobuf.SceneUpdate_pb2 import SceneUpdate
 from google.protobuf.timestamp_pb2 import Timestamp
 from mcap.writer import CompressionType
 from mcap.writer import Writer as McapWriter
 from mcap_protobuf.schema import register_schema
+from scipy.spatial.transform import Rotation
 
+from sim.body_geometry import GeomShape, surface_points_body_m
 from study.log_reader import ASSETS_RECORD, asset_file_name, read_assets, read_trial_info
-from study.log_schema import (DERIVED_STATE_FIELDS, STATE_BLOCK_TICKS, STATE_CODING, STATE_DTYPES, STATE_FIELDS,
+from study.log_schema import (DERIVED_STATE_FIELDS, STATE_BLOCK_TICKS, STATE_CODING, STATE_DTYPES, STATE_FIELDS, TOPIC_BODIES, TOPIC_SCENE,
                               TOPIC_EVENT_FIELDS, TOPIC_EVENTS, TOPIC_FACE, TOPIC_OUTCOME, TOPIC_PLAN, TOPIC_SCAN_IMAGE,
                               TOPIC_SCAN_POINTS, TOPIC_SCAN_RESULT, TOPIC_STATE, TOPIC_TF, TOPIC_WRIST_IMAGE, StateColumns)
 from study.protobuf_wire import encode_frame_transforms, encoded
@@ -183,12 +185,16 @@ def write_trial_mcap(path: Path, *, metadata: dict[str, dict], state: StateBuffe
                      plans: list[tuple[float, np.ndarray, np.ndarray]], events: list,
                      outcome: dict, scene_xml: str, attachments: dict[str, bytes] | None = None,
                      perception: list[dict] | None = None, assets_dir: Path | None = None,
-                     shared: tuple[str, ...] = ()) -> None:
+                     shared: tuple[str, ...] = (), counts_per_unit: dict[str, np.ndarray] | None = None,
+                     body_shapes: list[GeomShape] | tuple = ()) -> None:
     """Write the trial file atomically. `metadata` maps record names to JSON-able dicts; `events`
     are controller.types.Event (or (t_s, kind, detail) tuples, without fields). With `assets_dir`
     (a study's), the attachments named in `shared` (what many trials carry alike: the scene, the
     face texture) are kept there once by content hash, and the file names them in its
-    ASSETS_RECORD instead of carrying them."""
+    ASSETS_RECORD instead of carrying them. `counts_per_unit` names state fields that are a
+    sensor's whole counts (the F/T reading), stored as those integers. `body_shapes` (the
+    geoms of the /tf bodies) go out once, for viewers that do not read MJCF: as points on each
+    body's surface (/bodies/<body>) and as Foxglove primitives (/scene)."""
     path = Path(path)
     tmp = partial_path(path)
     files = {"scene.xml": scene_xml.encode(), **(attachments or {})}
@@ -203,17 +209,16 @@ def write_trial_mcap(path: Path, *, metadata: dict[str, dict], state: StateBuffe
             for name, data in files.items():
                 if name not in shared_digests:
                     w.add_attachment(name=name, media_type=_media_type(name), data=data)
-            _write_state(w, state)
+            _write_state(w, state, counts_per_unit or {})
             for rec in perception or []:
                 _write_perception(w, rec)
             _write_transforms(w, body_poses)
+            if body_shapes:
+                _write_body_geometry(w, list(body_shapes))
             for t_s, p, q in plans:
                 msg = PosesInFrame(timestamp=_ts(t_s), frame_id="world")
                 for pi, qi in zip(p, q):
-                    pose = Pose()
-                    pose.position.x, pose.position.y, pose.position.z = (float(v) for v in pi)
-                    pose.orientation.w, pose.orientation.x, pose.orientation.y, pose.orientation.z = (float(v) for v in qi)
-                    msg.poses.append(pose)
+                    _set_pose(msg.poses.add(), pi, qi)
                 w.write_message(TOPIC_PLAN, msg, log_time=_ns(t_s), publish_time=_ns(t_s))
             for event in events:
                 t_s, kind, detail = event[:3]
@@ -231,17 +236,35 @@ def write_trial_mcap(path: Path, *, metadata: dict[str, dict], state: StateBuffe
         raise
 
 
-def _write_state(w: Writer, state: StateBuffer) -> None:
-    """The stored fields in StateColumns of STATE_BLOCK_TICKS ticks (the last one shorter)."""
-    stored = [(name, STATE_DTYPES[typ], width, STATE_CODING[name].delta_order, state.column(name))
-              for name, typ, width, _ in STATE_FIELDS if name not in DERIVED_STATE_FIELDS]
+def as_counts(values: np.ndarray, counts_per_unit: np.ndarray) -> np.ndarray | None:
+    """`values` (n, w) as int32 counts if every value is count / counts_per_unit exactly (at the
+    values' own precision), else None."""
+    counts = np.rint(values.astype(np.float64) * counts_per_unit)
+    if not (np.abs(counts) < 2**31).all():
+        return None
+    back = (counts / counts_per_unit).astype(values.dtype)
+    return counts.astype("<i4") if back.tobytes() == values.tobytes() else None
+
+
+def _write_state(w: Writer, state: StateBuffer, counts_per_unit: dict[str, np.ndarray]) -> None:
+    """The stored fields in StateColumns of STATE_BLOCK_TICKS ticks (the last one shorter); a field
+    in `counts_per_unit` whose values are whole counts is stored as those counts."""
+    stored = []
+    for name, typ, width, _ in STATE_FIELDS:
+        if name in DERIVED_STATE_FIELDS:
+            continue
+        values, dtype, scale = state.column(name), STATE_DTYPES[typ], ()
+        counts = as_counts(values, np.asarray(counts_per_unit[name], dtype=float)) if name in counts_per_unit else None
+        if counts is not None:
+            values, dtype, scale = counts, "<i4", tuple(float(c) for c in counts_per_unit[name])
+        stored.append((name, dtype, width, STATE_CODING[name].delta_order, values, scale))
     t_s = state.column("t_s")[:, 0]
     for start in range(0, state.n, STATE_BLOCK_TICKS):
         stop = min(start + STATE_BLOCK_TICKS, state.n)
         block = StateColumns(n=stop - start)
-        for name, dtype, width, order, values in stored:
+        for name, dtype, width, order, values, scale in stored:
             block.columns.add(name=name, dtype=np.dtype(dtype).str, width=width, delta_order=order,
-                              data=encode_column(values[start:stop], dtype, order))
+                              data=encode_column(values[start:stop], dtype, order), counts_per_unit=scale)
         t0 = _ns(float(t_s[start]))
         w.write_message(TOPIC_STATE, block, log_time=t0, publish_time=t0)
 
@@ -253,6 +276,75 @@ def _write_transforms(w: Writer, body_poses: BodyPoses) -> None:
     messages = encode_frame_transforms(body_poses.t_s, "world", body_poses.names, *as_float32)
     for t_s, data in zip(body_poses.t_s, messages):
         w.write_message(TOPIC_TF, encoded(FrameTransforms, data), log_time=_ns(t_s), publish_time=_ns(t_s))
+
+
+_POINT_FIELDS = [PackedElementField(name=n, offset=o, type=t) for n, o, t in (
+    ("x", 0, PackedElementField.FLOAT32), ("y", 4, PackedElementField.FLOAT32), ("z", 8, PackedElementField.FLOAT32),
+    ("red", 12, PackedElementField.UINT8), ("green", 13, PackedElementField.UINT8), ("blue", 14, PackedElementField.UINT8),
+    ("alpha", 15, PackedElementField.UINT8))]
+
+
+def _identity_pose(pose) -> None:
+    pose.position.SetInParent()  # explicit zeros (readers reject a missing sub-message)
+    pose.orientation.w = 1.0
+
+
+def _set_pose(pose, p_m: np.ndarray, quat_wxyz: np.ndarray) -> None:
+    pose.position.x, pose.position.y, pose.position.z = (float(v) for v in p_m)
+    pose.orientation.w, pose.orientation.x, pose.orientation.y, pose.orientation.z = (float(v) for v in quat_wxyz)
+
+
+def _set_color(color, rgba: np.ndarray) -> None:
+    color.r, color.g, color.b, color.a = (float(v) for v in rgba)
+
+
+def _write_body_geometry(w: Writer, shapes: list[GeomShape]) -> None:
+    """Each body's surface as a coloured point cloud in its own frame (rerun draws these; /tf moves
+    them), and all bodies as one SceneUpdate of primitives (Foxglove's 3D panel; meshes are left
+    out there: the face masks' thousands of triangles would be most of the file)."""
+    scene = SceneUpdate()
+    for body in dict.fromkeys(s.body for s in shapes):
+        mine = [s for s in shapes if s.body == body]
+        points = [surface_points_body_m(s) for s in mine]
+        data = np.zeros(sum(len(p) for p in points), dtype=[("p", "<f4", 3), ("rgba", "u1", 4)])
+        data["p"] = np.concatenate(points)
+        data["rgba"] = np.concatenate([np.tile(np.round(255 * s.rgba).astype(np.uint8), (len(p), 1))
+                                       for s, p in zip(mine, points)])
+        cloud = PointCloud(timestamp=_ts(0.0), frame_id=body, point_stride=16, data=data.tobytes(), fields=_POINT_FIELDS)
+        _identity_pose(cloud.pose)
+        w.write_message(f"{TOPIC_BODIES}/{body}", cloud, log_time=0, publish_time=0)
+        entity = scene.entities.add(timestamp=_ts(0.0), frame_id=body, id=body, frame_locked=True)
+        for s in mine:
+            _add_primitives(entity, s)
+    w.write_message(TOPIC_SCENE, scene, log_time=0, publish_time=0)
+
+
+def _add_primitives(entity, s: GeomShape) -> None:
+    """A geom as Foxglove primitives in its body's frame (sizes are full extents there)."""
+    if s.kind == "box":
+        cube = entity.cubes.add()
+        _set_pose(cube.pose, s.p_body_m, s.quat_body_wxyz)
+        cube.size.x, cube.size.y, cube.size.z = (2 * float(v) for v in s.size)
+        _set_color(cube.color, s.rgba)
+    elif s.kind in ("sphere", "ellipsoid"):
+        sphere = entity.spheres.add()
+        _set_pose(sphere.pose, s.p_body_m, s.quat_body_wxyz)
+        half = s.size if s.kind == "ellipsoid" else np.repeat(s.size[0], 3)
+        sphere.size.x, sphere.size.y, sphere.size.z = (2 * float(v) for v in half)
+        _set_color(sphere.color, s.rgba)
+    elif s.kind in ("cylinder", "capsule"):
+        cylinder = entity.cylinders.add(bottom_scale=1.0, top_scale=1.0)
+        _set_pose(cylinder.pose, s.p_body_m, s.quat_body_wxyz)
+        cylinder.size.x = cylinder.size.y = 2 * float(s.size[0])
+        cylinder.size.z = 2 * float(s.size[1])
+        _set_color(cylinder.color, s.rgba)
+        if s.kind == "capsule":  # the two half spheres, as spheres at the ends of the axis
+            axis = Rotation.from_quat(s.quat_body_wxyz, scalar_first=True).as_matrix()[:, 2]
+            for sign in (-1.0, 1.0):
+                end = entity.spheres.add()
+                _set_pose(end.pose, s.p_body_m + sign * s.size[1] * axis, s.quat_body_wxyz)
+                end.size.x = end.size.y = end.size.z = 2 * float(s.size[0])
+                _set_color(end.color, s.rgba)
 
 
 def _jsonable(value):
@@ -296,8 +388,7 @@ def _write_perception(w: Writer, rec: dict) -> None:
         pts_world = pts @ T[:3, :3].T + T[:3, 3] if T is not None else pts
         cloud = PointCloud(timestamp=_ts(rec["t_s"]), frame_id="world" if T is not None else "fork_tip",
                            point_stride=12, data=pts_world.astype("<f4").tobytes())
-        cloud.pose.position.SetInParent()  # an explicit zero translation (readers reject a missing one)
-        cloud.pose.orientation.w = 1.0
+        _identity_pose(cloud.pose)
         for i, axis in enumerate("xyz"):
             cloud.fields.append(PackedElementField(name=axis, offset=4 * i, type=PackedElementField.FLOAT32))
         w.write_message(TOPIC_SCAN_POINTS, cloud, log_time=t_ns, publish_time=t_ns)

@@ -14,12 +14,12 @@ from __future__ import annotations
 
 import numpy as np
 
-_SIGNED = {4: np.int32, 8: np.int64}
+_SIGNED = {4: np.int32, 8: np.int64}  # (an int32 column, a sensor's counts, is coded like uint32)
 _UNSIGNED = {4: np.uint32, 8: np.uint64}
 
 
 def encode_column(values: np.ndarray, dtype: str, delta_order: int) -> bytes:
-    """(m, w) samples, stored as numpy `dtype` ("<f4", "<f8" or "<u4"), to the column's bytes."""
+    """(m, w) samples, stored as numpy `dtype` ("<f4", "<f8", "<u4" or "<i4"), to the column's bytes."""
     k = np.dtype(dtype).itemsize
     m, w = values.shape
     bits = np.ascontiguousarray(np.asarray(values).astype(dtype).T).view(_SIGNED[k])  # (w, m)

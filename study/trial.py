@@ -20,6 +20,7 @@ from sim.experience import INTRUSION_BODIES, experience_measures
 from sim.food import FoodSpec, load_foods
 from sim.outcome import TrialOutcome, judge_outcome, missed_mouth
 from sim.person import PersonParams, update_trust
+from sim.body_geometry import geom_shapes
 from sim.face import TEXTURE_FILE, face_png_bytes
 from sim.world import FeedingSim, scene_xml
 from study.log_schema import SCHEMA_VERSION
@@ -140,7 +141,7 @@ def run_trial(spec: TrialSpec, out: Path | None, *, confirm: Callable[[str], boo
                 "person": dataclasses.asdict(person), "spec": dataclasses.asdict(spec),
                 "controller": dataclasses.asdict(params), "phases": list(PHASES),
                 "food_lateral_offset_m": food_offset, "timestep_s": float(sim.model.opt.timestep),
-                "perception": perception,
+                "perception": perception, "ft_sensor": dataclasses.asdict(sim.ft_model),
                 **({"head_track": head_track.record()} if head_track is not None else {}),
             },
             "bitelab.outcome": {**dataclasses.asdict(outcome), "duration_s": state_t_s, "experience": experience_json},
@@ -152,7 +153,9 @@ def run_trial(spec: TrialSpec, out: Path | None, *, confirm: Callable[[str], boo
                          scene_xml=scene_xml(food),
                          attachments={TEXTURE_FILE: face_png_bytes(),
                                       **({"head_track.csv": head_track.to_csv().encode()} if head_track is not None else {})},
-                         perception=perception_records, assets_dir=assets_dir, shared=tuple(shared_assets(food)))
+                         perception=perception_records, assets_dir=assets_dir, shared=tuple(shared_assets(food)),
+                         counts_per_unit={"ft_raw": sim.ft_model.counts_per_unit()},
+                         body_shapes=geom_shapes(sim.model, TF_BODIES))
     return TrialResult(spec, outcome, tuple(events), state_t_s, Path(out) if out else None, experience)
 
 

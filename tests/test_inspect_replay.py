@@ -20,7 +20,7 @@ from typer.testing import CliRunner
 import study.replay as replay_module
 from sim.person import Person
 from study.cli import app
-from study.inspect_rerun import inspect_trial, live_viewer
+from study.inspect_rerun import force_axis_range_N, inspect_trial, live_viewer
 from study.log_reader import read_state, read_trial, read_trial_info
 from study.log_schema import STATE_FIELDS, TOPIC_STATE, StateColumns
 from study.state_coding import encode_column
@@ -71,7 +71,10 @@ def rewrite(src: Path, dst: Path, *, drop: tuple[str, ...] = (), edit_state=None
             if columns is not None and channel.topic == TOPIC_STATE:
                 block = StateColumns.FromString(data)
                 for c in block.columns:  # each stored column coded again as it was, with the edited values
-                    c.data = encode_column(columns[c.name][start:start + block.n], c.dtype, c.delta_order)
+                    values = columns[c.name][start:start + block.n]
+                    if len(c.counts_per_unit):  # a sensor's counts
+                        values = np.rint(values.astype(np.float64) * np.asarray(c.counts_per_unit))
+                    c.data = encode_column(values, c.dtype, c.delta_order)
                 start += block.n
                 data = block.SerializeToString()
             w.add_message(channel_ids[channel.id], message.log_time, data, message.publish_time, message.sequence)
@@ -246,3 +249,15 @@ def test_live_viewer_streams_each_trial_to_a_running_viewer(trial_file, tmp_path
     finally:
         os.killpg(server.pid, signal.SIGTERM)
         server.wait(timeout=10)
+
+
+def test_the_force_view_fits_the_signals_and_shows_the_stop_line_only_near_it():
+    small = np.array([[0.1, 0.75, -0.2], [-0.05, 0.2, 0.1]])  # a gentle bite: peak 0.78 N
+    lo, hi = force_axis_range_N(small, bite_N=0.3, stop_N=3.0)
+    assert hi == pytest.approx(1.15 * np.linalg.norm(small[0])) and lo == pytest.approx(-1.15 * 0.3)
+    assert hi < 0.35 * 3.0  # the 0.75 N signal fills most of the plot, not its bottom fifth
+    near = np.array([[0.0, 2.0, 0.0]])
+    assert force_axis_range_N(near, 0.3, 3.0)[1] == pytest.approx(1.15 * 3.0)  # 2 N of a 3 N stop: the line is in view
+    quiet = np.zeros((3, 3))
+    assert force_axis_range_N(quiet, 0.3, 3.0) == pytest.approx((-1.15 * 0.3, 1.15 * 0.3))  # the bite threshold at least
+    assert np.isfinite(force_axis_range_N(np.array([[np.nan, 0.0, 0.0], [0.1, 0.1, 0.1]]), 0.3, 3.0)).all()

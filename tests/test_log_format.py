@@ -26,7 +26,7 @@ from study.log_schema import (DERIVED_STATE_FIELDS, LEGACY_STATE_FIELDS, STATE_D
 from study.protobuf_wire import encode_frame_transforms
 from study.recorder import STATE_COLUMNS, BodyPoses, StateBuffer, Writer, write_trial_mcap
 from study.state_coding import decode_column, encode_column
-from study.trial import TrialSpec, run_trial
+from study.trial import TF_BODIES, TrialSpec, run_trial
 
 DOC = Path(__file__).resolve().parents[1] / "docs" / "log-format.md"
 RERUN = shutil.which("rerun", path=str(Path(sys.executable).parent)) or shutil.which("rerun")
@@ -44,8 +44,14 @@ SCHEMAS = {
     "/scan/points": ("foxglove.PointCloud", "protobuf"),
     "/scan/result": ("bitelab.ScanResult", "jsonschema"),
     "/face/detection": ("bitelab.FaceDetection", "jsonschema"),
+    "/scene": ("foxglove.SceneUpdate", "protobuf"),
+    "/bodies/<body>": ("foxglove.PointCloud", "protobuf"),  # one topic per /tf body
 }
-ALWAYS = ("/controller/state", "/tf", "/plan/fork", "/events", "/events/fields", "/outcome")
+ALWAYS = ("/controller/state", "/tf", "/plan/fork", "/events", "/events/fields", "/outcome", "/scene")
+
+
+def _schema_key(topic: str) -> str:
+    return "/bodies/<body>" if topic.startswith("/bodies/") else topic
 
 
 @pytest.fixture(scope="module")
@@ -186,11 +192,12 @@ def test_every_channel_decodes_with_its_schema(trial_file):
         summary = reader.get_summary()
         for schema, channel, _, decoded in reader.iter_decoded_messages():
             assert decoded is not None
-            assert (schema.name, schema.encoding) == SCHEMAS[channel.topic], channel.topic
+            assert (schema.name, schema.encoding) == SCHEMAS[_schema_key(channel.topic)], channel.topic
             assert channel.message_encoding == ("json" if schema.encoding == "jsonschema" else "protobuf")
             counts[channel.topic] = counts.get(channel.topic, 0) + 1
     topics = {c.topic for c in summary.channels.values()}
-    assert set(ALWAYS) <= topics and topics <= set(SCHEMAS)
+    assert set(ALWAYS) <= topics and {_schema_key(t) for t in topics} <= set(SCHEMAS)
+    assert {t for t in topics if t.startswith("/bodies/")} == {f"/bodies/{b}" for b in TF_BODIES}
     assert counts == {c.topic: summary.statistics.channel_message_counts[cid] for cid, c in summary.channels.items()}
     assert {"/camera/wrist/image", "/scan/points", "/face/detection"} <= topics  # camera perception
 
@@ -253,6 +260,13 @@ def test_rerun_decodes_transforms_and_images_on_its_own(trial_file, tmp_path):
     assert any("/camera/wrist/image " in c and "EncodedImage" in c for c in chunks)
     assert any("/scan/points " in c and "Points3D:positions" in c for c in chunks)
     assert any("/events " in c and "TextLog" in c for c in chunks)
+    # every body's surface, as coloured points in the body's own frame (which /tf moves)
+    table = subprocess.run([RERUN, "rrd", "print", "-vvv", str(rrd)], capture_output=True, text=True).stdout
+    blocks = ["Chunk(" + b for b in table.split("\nChunk(")[1:]]
+    for body in TF_BODIES:
+        mine = [b for b in blocks if f" - /bodies/{body} " in b.splitlines()[0] and "Points3D:positions" in b]
+        assert len(mine) == 1, body
+        assert f"[{body}]" in mine[0] and "Points3D:colors" in mine[0] and "[[" in mine[0], body
     verify = subprocess.run([RERUN, "rrd", "verify", str(rrd)], capture_output=True, text=True)
     assert verify.returncode == 0, verify.stdout + verify.stderr  # e.g. an unset sub-message decodes as null
 
