@@ -269,6 +269,14 @@ def test_rerun_decodes_transforms_and_images_on_its_own(trial_file, tmp_path):
         assert f"[{body}]" in mine[0] and "Points3D:colors" in mine[0] and "[[" in mine[0], body
     verify = subprocess.run([RERUN, "rrd", "verify", str(rrd)], capture_output=True, text=True)
     assert verify.returncode == 0, verify.stdout + verify.stderr  # e.g. an unset sub-message decodes as null
+    # log times are the trial's own clock: converted as durations they read as seconds from its start
+    seconds = tmp_path / "seconds.rrd"
+    convert = subprocess.run([RERUN, "mcap", "convert", str(trial_file), "--timeline-type", "duration", "-o", str(seconds)],
+                             capture_output=True, text=True)
+    assert convert.returncode == 0, convert.stderr
+    assert "1970-01-01" in table  # (as Unix time, which the plain conversion assumes)
+    assert "1970-01-01" not in subprocess.run([RERUN, "rrd", "print", "-vvv", str(seconds)], capture_output=True,
+                                              text=True).stdout
 
 
 # ------------------------------------------------------------------------------------------- bad files
