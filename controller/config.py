@@ -2,7 +2,9 @@
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import dataclass, fields
+from enum import StrEnum
 from pathlib import Path
 
 import numpy as np
@@ -56,10 +58,14 @@ class MethodConfig:
     def in_mouth(self) -> bool:
         return self.entry_depth_m > 0
 
+    def to_table(self) -> dict:
+        """The method as a [method.NAME] table of methods.toml (what load_methods reads back)."""
+        table = {k: getattr(self, k) for k in _METHOD_KEYS}
+        return {k: (list(v) if isinstance(v, tuple) else str(v) if isinstance(v, StrEnum) else v)
+                for k, v in table.items()}
 
-def load_methods(path: Path | None = None) -> dict[str, MethodConfig]:
-    """All methods of data/methods.toml, validated."""
-    path = path or data_path("methods.toml")
+
+def _methods_of(path: Path) -> dict[str, MethodConfig]:
     out = {}
     for name, t in load_named_tables(path, "method", _METHOD_KEYS).items():
         out[name] = MethodConfig(
@@ -72,6 +78,19 @@ def load_methods(path: Path | None = None) -> dict[str, MethodConfig]:
             feeder=str(t["feeder"]),
             exit_delay_s=float(t["exit_delay_s"]),
         )
+    return out
+
+
+def load_methods(path: Path | None = None, extra: Sequence[Path] = ()) -> dict[str, MethodConfig]:
+    """All methods of data/methods.toml (or `path`), then the [method.NAME] tables of each `extra`
+    file (e.g. a tuned method from `bitelab tune`), validated; an extra name may not redefine one."""
+    out = _methods_of(path or data_path("methods.toml"))
+    for file in extra:
+        for name, method in _methods_of(Path(file)).items():
+            if name in out:
+                raise DataFileError(f"{file}: [method.{name}] is already defined; an added method needs a new name "
+                                    f"(taken: {', '.join(sorted(out))})")
+            out[name] = method
     return out
 
 

@@ -3,18 +3,22 @@
 from __future__ import annotations
 
 from pathlib import Path
+from typing import Optional
 
 import typer
 from rich.table import Table
 
 from bitelab_data import DataFileError
-from study.cli_common import check_choice, check_new_output_file, check_output_folder, console, fail, fail_machine
+from study.cli_common import (METHODS_OPTION_HELP, check_choice, check_new_output_file, check_output_folder, console, fail,
+                              fail_machine, load_methods_checked)
 from study.log_cli import register as register_log_commands
 from study.study_cli import study_app
+from study.tune_cli import register as register_tune_command
 
 app = typer.Typer(add_completion=False, no_args_is_help=True, help=__doc__)
 app.add_typer(study_app, name="study")
 register_log_commands(app)
+register_tune_command(app)
 
 
 def print_timeline(result) -> None:
@@ -35,18 +39,19 @@ def print_timeline(result) -> None:
 
 @app.command()
 def trial(
-    method: str = typer.Option("ours", help="Feeding method: a key of data/methods.toml (ours, less_reactive, more_reactive, fixed_pose, human_oracle)."),
+    method: str = typer.Option("ours", help="Feeding method: a key of data/methods.toml (ours, less_reactive, more_reactive, fixed_pose, human_oracle) or of a --methods file."),
     food: str = typer.Option("strawberry", help="Food: a key of data/foods.toml (broccoli, blueberry, cherry_tomato, strawberry, carrot, pineapple, tofu, cheesecake)."),
     seed: int = typer.Option(0, help="Seed of the trial's random draws (person, sensor noise, food placement)."),
     out: Path = typer.Option(Path("runs/trial.mcap"), help="MCAP file to write; must not exist yet."),
+    methods_files: Optional[list[Path]] = typer.Option(None, "--methods", help=METHODS_OPTION_HELP),
 ) -> None:
     """Run one simulated bite transfer, print its timeline and write it to an MCAP file."""
-    from controller.config import load_methods
     from sim.food import load_foods
     from study.trial import TrialSpec, run_trial
 
+    methods = load_methods_checked(methods_files)
     try:
-        methods, foods = load_methods(), load_foods()
+        foods = load_foods()
     except DataFileError as e:
         fail(str(e))
     if seed < 0:

@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import os
 import tempfile
+from collections.abc import Sequence
 from pathlib import Path
 
 import typer
@@ -67,3 +68,23 @@ def check_output_folder(path: Path, option: str = "--out") -> Path:
     except OSError as e:
         fail(f"{option} {str(path)!r}: cannot write in this folder ({e.strerror})")
     return path
+
+
+METHODS_OPTION_HELP = ("A methods TOML whose [method.NAME] tables are added to data/methods.toml's (e.g. the "
+                       "methods.toml `bitelab tune` writes); repeat for more.")
+
+
+def load_methods_checked(extra: Sequence[Path] | None = None, option: str = "--methods") -> dict:
+    """data/methods.toml's methods and those of the `extra` files, or exit 2 naming what is wrong."""
+    from bitelab_data import DataFileError
+    from controller.config import load_methods
+
+    extra = [Path(p) for p in extra or ()]
+    for path in extra:
+        if not path.is_file():
+            fail(f"{option} {str(path)!r} is not a file; give a methods TOML with [method.NAME] tables like "
+                 f"data/methods.toml (e.g. the methods.toml `bitelab tune` writes)")
+    try:
+        return load_methods(extra=extra)
+    except DataFileError as e:
+        fail(str(e))

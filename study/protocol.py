@@ -14,6 +14,13 @@ are the same however many processes run the study and wherever it was resumed:
     SeedSequence(study_seed, spawn_key=(i, STREAM_JUDGEMENT, b))    its judgement noise, questionnaire b
     SeedSequence(study_seed)                                        study level: Latin-square conditions
 
+Participant i's tuning (`bitelab tune`, study/tuning.py) and its held-out check draw from streams
+of their own, and its virtual participant perceives trial k of them as trial index
+stream * 1000 + k (a study's trials are numbered from 1, well below that):
+
+    SeedSequence(study_seed, spawn_key=(i, STREAM_TUNING, k))       tuning trial k's seed
+    SeedSequence(study_seed, spawn_key=(i, STREAM_HELD_OUT, k))     held-out trial k's seed
+
 Structure of one participant's session: for each of its foods, `repetitions` passes through all
 methods (each pass a fresh random order, or the participant's Latin-square row), then the food's
 questionnaire (rankings); after the last food, the extra trials (each method
@@ -52,7 +59,8 @@ MAX_REPETITIONS = 10
 MAX_EXTRA_TRIALS = 10
 LABELS = "ABCDEFGHJKLMNPQRSTUVWXYZ"  # anonymous condition labels (no I, O: they read as 1, 0)
 
-STREAM_PLAN, STREAM_PERSON, STREAM_TRIAL, STREAM_TRAITS, STREAM_PERCEPT, STREAM_JUDGEMENT = range(6)
+STREAM_PLAN, STREAM_PERSON, STREAM_TRIAL, STREAM_TRAITS, STREAM_PERCEPT, STREAM_JUDGEMENT, STREAM_TUNING, \
+    STREAM_HELD_OUT = range(8)
 
 _STUDY_KEYS = ("participants", "foods_per_participant", "repetitions", "extra_trials_per_method", "methods",
                "foods", "order")

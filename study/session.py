@@ -255,7 +255,7 @@ class Journal:
 
 # -------------------------------------------------------------------------------- trial files
 def inspect_trial_file(path: Path) -> tuple[str, dict | None]:
-    """("missing" | "corrupt" | "valid", {"spec", "outcome"} metadata of a valid file)."""
+    """("missing" | "corrupt" | "valid", {"spec", "method", "outcome"} metadata of a valid file)."""
     from mcap.reader import make_reader
 
     from study.log_reader import LogFileError, verify_log
@@ -276,7 +276,7 @@ def inspect_trial_file(path: Path) -> tuple[str, dict | None]:
                 pass
         trial = {k: json.loads(v) for k, v in meta["bitelab.trial"].items()}
         outcome = {k: json.loads(v) for k, v in meta["bitelab.outcome"].items()}
-        return "valid", {"spec": trial["spec"], "outcome": outcome}
+        return "valid", {"spec": trial["spec"], "method": trial.get("method"), "outcome": outcome}
     except Exception:  # noqa: BLE001 - any failure to read it back means the file is not usable
         return "corrupt", None
 
@@ -430,9 +430,9 @@ def _check_journal(journal: Journal, pplan: ParticipantPlan) -> None:
         last = position[key]
 
 
-def _stale_temporaries(pdir: Path) -> None:
+def remove_stale_temporaries(*folders: Path) -> None:
     """Temporary files of writes a kill interrupted: never complete, never anyone's data."""
-    for folder in (pdir, pdir / TRIALS_DIR):
+    for folder in folders:
         if folder.is_dir():
             for tmp in folder.glob(".*.partial"):
                 tmp.unlink()
@@ -449,7 +449,7 @@ def run_participant(study: Study, pid: str, *, confirm: ConfirmFn = confirm_all,
     pdir = study.participant_dir(pid)
     pplan = study.plan.participant(pid)
     (pdir / TRIALS_DIR).mkdir(parents=True, exist_ok=True)
-    _stale_temporaries(pdir)
+    remove_stale_temporaries(pdir, pdir / TRIALS_DIR)
     journal = Journal(pdir / JOURNAL_FILE)
     _check_journal(journal, pplan)
     if participant is None:
