@@ -5,6 +5,8 @@ Folder layout of a study (DIR):
 
     DIR/study.toml                       the protocol used (resolved), seed, participant mode and
                                          ids; marks DIR as a study (written first, atomically)
+    DIR/methods.toml                     the methods the study adds to data/methods.toml (`--methods`),
+                                         if any; written before study.toml
     DIR/P01/journal.jsonl                write-ahead log: one JSON line per finished trial and per
                                          answered question, appended and fsync'ed as they happen
     DIR/P01/session.mcap                 the participant's session (metadata, plan, trials, answers,
@@ -65,6 +67,7 @@ from study.protocol import (HEAD_MOVEMENT_SCALE, PlannedTrial, Protocol, Protoco
 from study.questionnaire import Observation
 
 STUDY_FILE = "study.toml"
+ADDED_METHODS_FILE = "methods.toml"  # methods a study adds to data/methods.toml
 SESSION_FILE = "session.mcap"
 JOURNAL_FILE = "journal.jsonl"
 TRIALS_DIR = "trials"
@@ -140,18 +143,49 @@ def is_study(root: Path) -> bool:
     return (Path(root) / STUDY_FILE).exists()
 
 
+def study_methods(root: Path, extra: Sequence[Path] = ()) -> dict:
+    """data/methods.toml's methods, those the study at `root` added (DIR/methods.toml, from
+    `bitelab study run --methods`) and those of `extra` files: name -> MethodConfig."""
+    from controller.config import load_methods
+
+    added = Path(root) / ADDED_METHODS_FILE
+    return load_methods(extra=([added] if added.exists() else []) + [Path(p) for p in extra])
+
+
+def _added_methods_text(files: Sequence[Path]) -> str:
+    """The methods `files` add to data/methods.toml as one TOML text, each file's leading comments
+    (where a tuned method says where it came from) kept above its tables."""
+    from controller.config import load_methods
+
+    known = set(load_methods())
+    parts = ["# Methods this study adds to data/methods.toml (`bitelab study run --methods`); `bitelab study\n"
+             "# resume` reads them from here, so the study does not depend on the files it was given.\n"]
+    for file in files:
+        lines = [line for line in Path(file).read_text().splitlines() if line.strip()]
+        comments = lines[:next((i for i, line in enumerate(lines) if not line.startswith("#")), len(lines))]
+        added = {n: m.to_table() for n, m in load_methods(extra=[file]).items() if n not in known}
+        parts.append("\n".join([f"# from {file}:", *comments, tomli_w.dumps({"method": added})]))
+    return "\n".join(parts)
+
+
 def create_study(root: Path, protocol: Protocol, seed: int, *, mode: str = "virtual",
-                 participant_ids: Sequence[str] | None = None) -> Study:
-    """Write DIR/study.toml (atomically) for a new study; DIR must not hold a study."""
+                 participant_ids: Sequence[str] | None = None, methods_files: Sequence[Path] = ()) -> Study:
+    """Write DIR/study.toml (atomically) for a new study; DIR must not hold a study. `methods_files`:
+    methods TOMLs whose [method.NAME] tables the study adds (copied to DIR/methods.toml first)."""
     root = Path(root)
     if mode not in MODES:
         raise StudyError(f"participant mode {mode!r} is not allowed; use one of {list(MODES)}")
     if is_study(root):
         raise StudyError(f"{root} already holds a study ({STUDY_FILE}); continue it with `bitelab study resume`")
     plan = make_plan(protocol, seed, participant_ids)  # validates seed and ids before anything is written
+    unknown = sorted(set(protocol.methods) - set(study_methods(root, methods_files)))
+    if unknown:
+        raise StudyError(f"the protocol's methods {unknown} are neither in data/methods.toml nor in a --methods file")
     study = Study(root, protocol, seed, mode, tuple(p.participant for p in plan.participants), version("bitelab"),
                   data_digests())
     root.mkdir(parents=True, exist_ok=True)
+    if methods_files:
+        _write_atomic(root / ADDED_METHODS_FILE, _added_methods_text(methods_files).encode())
     tables = protocol.to_tables()
     tables["run"] = {"seed": seed, "participant_mode": mode, "participant_ids": list(study.participant_ids),
                      "software_version": study.software_version, "data_sha256": study.data_sha256}
@@ -170,11 +204,10 @@ def open_study(root: Path) -> Study:
         raise StudyError(f"{root} is not a folder; give the folder `bitelab study run --out` created")
     if not path.exists():
         raise StudyError(f"{root} holds no study ({STUDY_FILE} is missing); start one with `bitelab study run`")
-    from controller.config import load_methods
     from sim.food import load_foods
 
     tables = load_toml(path)
-    protocol = protocol_from_tables(tables, methods_available=list(load_methods()),
+    protocol = protocol_from_tables(tables, methods_available=list(study_methods(root)),
                                     foods_available=list(load_foods()), where=str(path))
     run = tables.get("run")
     if not isinstance(run, dict) or sorted(run) != sorted(_RUN_KEYS):
@@ -441,7 +474,7 @@ def remove_stale_temporaries(*folders: Path) -> None:
 def run_participant(study: Study, pid: str, *, confirm: ConfirmFn = confirm_all,
                     participant: Participant | None = None, on_event: EventFn | None = None) -> ParticipantSummary:
     """Run (or continue) one participant's session to the end of its plan."""
-    from controller.config import load_controller_params, load_methods
+    from controller.config import load_controller_params
     from sim.food import load_foods
     from study.questionnaire import VirtualParticipant
     from study.trial import TrialSpec, run_trial
@@ -455,7 +488,7 @@ def run_participant(study: Study, pid: str, *, confirm: ConfirmFn = confirm_all,
     if participant is None:
         participant = VirtualParticipant(study.seed, pplan.index)
     traits = participant.traits.to_dict() if hasattr(participant, "traits") else None
-    methods, foods, params = load_methods(), load_foods(), load_controller_params()
+    methods, foods, params = study_methods(study.root), load_foods(), load_controller_params()
     recorded = {r["trial_index"]: r for r in journal.records if r["kind"] == "trial"}
     answered = {r["question"]: r for r in journal.records if r["kind"] == "answer"}
     labels = pplan.sorted_labels

@@ -1,6 +1,7 @@
 """`bitelab study`: run the paper's within-subject study, resume it, or print its plan.
 
     bitelab study run --out DIR [--participants 11] [--seed 0] [--jobs N] [--participant-mode virtual|human] [--yes]
+                      [--methods FILE]
     bitelab study resume DIR [--jobs N] [--yes]
     bitelab study plan [--participants 11] [--seed 0] [--json]
 
@@ -17,7 +18,7 @@ from typing import Optional
 
 import typer
 
-from study.cli_common import console, fail
+from study.cli_common import METHODS_OPTION_HELP, console, fail, load_methods_checked
 
 study_app = typer.Typer(add_completion=False, no_args_is_help=True, help=__doc__.splitlines()[0])
 
@@ -33,15 +34,17 @@ def _ask(text: str) -> str:
     return typer.prompt(text, type=str, prompt_suffix=": ")
 
 
-def _load_protocol(path: Optional[Path], participants: Optional[int]):
+def _load_protocol(path: Optional[Path], participants: Optional[int], methods_files: Optional[list[Path]] = None):
+    """The protocol, validated against data/methods.toml's methods and those of `methods_files`."""
     from bitelab_data import DataFileError
     from study.protocol import MAX_PARTICIPANTS, load_protocol
     if participants is not None and not 1 <= participants <= MAX_PARTICIPANTS:
         fail(f"--participants {participants} is not allowed; use 1..{MAX_PARTICIPANTS}")
     if path is not None and not Path(path).is_file():
         fail(f"--protocol {str(path)!r} is not a file; give a study protocol TOML like data/study.toml")
+    methods = load_methods_checked(methods_files)
     try:
-        protocol = load_protocol(path)
+        protocol = load_protocol(path, methods_available=list(methods))
         return protocol.with_participants(participants) if participants is not None else protocol
     except DataFileError as e:
         fail(str(e))
@@ -251,18 +254,21 @@ def run(
     ids: Optional[str] = typer.Option(None, help="Participant ids, comma-separated (default P01, P02, ...)."),
     only: Optional[str] = typer.Option(None, help="Run only this participant now (the others later with resume)."),
     view: bool = typer.Option(False, "--view", help="Stream each finished trial to a rerun viewer (as `bitelab inspect`)."),
+    methods_files: Optional[list[Path]] = typer.Option(None, "--methods", help=METHODS_OPTION_HELP + " The study "
+                                                       "keeps a copy; a protocol with no method list runs them all."),
 ) -> None:
     """Run a study into a new folder: trials, questionnaires, one session log per participant."""
     from study.protocol import ProtocolError
     from study.session import StudyError, create_study
     _check_run_options(jobs, participant_mode, yes, seed)
-    proto = _load_protocol(protocol, participants)
+    proto = _load_protocol(protocol, participants, methods_files)
     id_list = _parse_ids(ids, proto.participants)
     pids = _check_only(only, id_list)
     out = Path(out)
     _check_new_study_folder(out)
     try:
-        study = create_study(out, proto, seed, mode=participant_mode, participant_ids=id_list)
+        study = create_study(out, proto, seed, mode=participant_mode, participant_ids=id_list,
+                             methods_files=methods_files or ())
     except (StudyError, ProtocolError) as e:
         fail(str(e))
     except OSError as e:
@@ -296,6 +302,7 @@ def plan(
     protocol: Optional[Path] = typer.Option(None, help="Protocol TOML; default data/study.toml."),
     ids: Optional[str] = typer.Option(None, help="Participant ids, comma-separated."),
     as_json: bool = typer.Option(False, "--json", help="Print the full plan (every trial, seed) as JSON."),
+    methods_files: Optional[list[Path]] = typer.Option(None, "--methods", help=METHODS_OPTION_HELP),
 ) -> None:
     """Print the study's plan without running anything."""
     from rich.table import Table
@@ -303,7 +310,7 @@ def plan(
     from study.protocol import PlannedTrial, make_plan
     if seed < 0:
         fail(f"--seed {seed} is not allowed; seeds are integers >= 0")
-    proto = _load_protocol(protocol, participants)
+    proto = _load_protocol(protocol, participants, methods_files)
     study_plan = make_plan(proto, seed, _parse_ids(ids, proto.participants))
     if as_json:
         typer.echo(json.dumps(study_plan.to_dict(), indent=1))

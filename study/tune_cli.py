@@ -82,7 +82,8 @@ def register(app: typer.Typer) -> None:
         except OSError as e:
             fail_machine(f"tuning into {str(out)!r} failed: {e.strerror or e}; what finished is saved there")
         _print_result(result, gains_of(methods[config.base_method]), config.base_method, gains_of(result.method))
-        console.print(f"{result.evaluations} evaluations ({result.trials_run} trials run now) in "
+        n = result.trials_run
+        console.print(f"{result.evaluations} evaluations ({n} trial{'s' * (n != 1)} run now) in "
                       f"{time.perf_counter() - t0:.1f} s; wrote {result.methods_file}", highlight=False)
 
 

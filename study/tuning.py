@@ -340,16 +340,34 @@ def best(study: "optuna.Study") -> "optuna.trial.FrozenTrial":
     return min(completed(study), key=lambda t: (t.value, t.number))
 
 
-def open_history(folder: Path, config: dict, baseline: Mapping[str, float]) -> "optuna.Study":
-    """The optuna study of `folder` (created with `baseline` enqueued first, or loaded); TuningError
-    if it was made with another configuration."""
+def _storage(folder: Path) -> "optuna.storages.JournalStorage":
     import optuna
     from optuna.storages import JournalStorage
     from optuna.storages.journal import JournalFileBackend
 
     optuna.logging.set_verbosity(optuna.logging.WARNING)
-    storage = JournalStorage(JournalFileBackend(str(folder / HISTORY_FILE)))
-    study = optuna.create_study(storage=storage, study_name=STUDY_NAME, direction="minimize", load_if_exists=True)
+    return JournalStorage(JournalFileBackend(str(Path(folder) / HISTORY_FILE)))
+
+
+def load_history(folder: Path) -> "optuna.Study":
+    """The optuna study of a tuning folder, to read (its trials, their gains and scores)."""
+    import optuna
+
+    if not is_tuning_folder(folder):
+        raise TuningError(f"{folder} holds no tuning run ({HISTORY_FILE} is missing)")
+    return optuna.load_study(study_name=STUDY_NAME, storage=_storage(folder))
+
+
+def open_history(folder: Path, config: dict, baseline: Mapping[str, float]) -> "optuna.Study":
+    """The optuna study of `folder` (created with `baseline` enqueued first, or loaded); TuningError
+    if it was made with another configuration."""
+    import optuna
+
+    storage = _storage(folder)
+    if STUDY_NAME in {s.study_name for s in storage.get_all_studies()}:  # (loading appends nothing to the journal)
+        study = optuna.load_study(study_name=STUDY_NAME, storage=storage)
+    else:
+        study = optuna.create_study(storage=storage, study_name=STUDY_NAME, direction="minimize")
     config = json.loads(json.dumps(config))
     if not study.trials:
         study.enqueue_trial(dict(baseline))
@@ -390,7 +408,8 @@ class TuningResult(NamedTuple):
     methods_file: Path
 
 
-def _score_of(trial: "optuna.trial.FrozenTrial") -> Score:
+def score_of(trial: "optuna.trial.FrozenTrial") -> Score:
+    """The score an evaluation recorded."""
     return Score(*(trial.user_attrs[k] for k in Score._fields))
 
 
@@ -444,17 +463,17 @@ def tune(participant: TuningParticipant, folder: Path, *, budget: int | None = N
         def after(frozen) -> None:
             write_methods_file(folder, participant, base, study)
             if on_progress is not None:
-                on_progress(len(completed(study)), _score_of(frozen), _score_of(best(study)))
+                on_progress(len(completed(study)), score_of(frozen), score_of(best(study)))
 
         if on_progress is not None:
             done = completed(study)
-            on_progress(len(done), None, _score_of(best(study)) if done else None)
+            on_progress(len(done), None, score_of(best(study)) if done else None)
         optimise(study, objective, config.distributions(), seed=seed, budget=budget,
                  startup_trials=config.startup_trials, on_evaluation=after)
         path = write_methods_file(folder, participant, base, study)
     top = best(study)
     first = min(completed(study), key=lambda t: t.number)
-    return TuningResult(tuned_method(participant, base, top.params), _score_of(top), _score_of(first), top.number,
+    return TuningResult(tuned_method(participant, base, top.params), score_of(top), score_of(first), top.number,
                         len(completed(study)), ran, path)
 
 
@@ -471,8 +490,8 @@ def write_methods_file(folder: Path, participant: TuningParticipant, base: Metho
     method = tuned_method(participant, base, top.params)
     header = (f"# {method.label}: bitelab tune --participant-seed {participant.seed} (foods "
               f"{', '.join(participant.foods)}), the best of {len(evaluations)} evaluations in {HISTORY_FILE} beside "
-              f"this file:\n# evaluation {top.number} ({_score_of(top).describe()}; the baseline, the gains of {base.name}, "
-              f"evaluation {baseline.number}: {_score_of(baseline).describe()}),\n# its trials in {TRIALS_DIR}/"
+              f"this file:\n# evaluation {top.number} ({score_of(top).describe()}; the baseline, the gains of {base.name}, "
+              f"evaluation {baseline.number}: {score_of(baseline).describe()}),\n# its trials in {TRIALS_DIR}/"
               f"E{top.number:03d}_*.mcap. Comfort: the participant's mean comfort discomfort (lower is better).\n"
               f"# Use it with `bitelab trial --methods FILE --method {method.name}` or "
               f"`bitelab study run --methods FILE`.\n")
