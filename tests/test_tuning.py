@@ -260,7 +260,7 @@ def test_tune_records_every_trial_and_writes_a_tuned_method_no_worse_than_ours(s
     out, output = straight
     assert "evaluations" in output and "3 evaluations (6 trials run now)" in " ".join(output.split())
     assert sorted(p.name for p in (out / "trials").iterdir()) == [
-        f"E{e:03d}_{k:02d}_{food}.mcap" for e in range(3) for k, food in enumerate(("carrot", "tofu"))]
+        f"E{e:03d}_{k:02d}_{food}.mcap" for e in range(3) for k, food in enumerate(("tofu", "carrot"))]
     tuned = load_methods(extra=[out / "methods.toml"])["tuned_3"]
     assert "# Tuned (participant seed 3): bitelab tune --participant-seed 3" in (out / "methods.toml").read_text()
     study = load_history(out)
