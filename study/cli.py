@@ -116,10 +116,28 @@ def analyze(
     if not any(study_dir.glob("*/session.mcap")):
         fail(f"{target!r} is not a study folder: it holds no participant session (P01/session.mcap, ...); "
               "give a folder written by `bitelab study run`, or 'wrist'")
+    _check_paper_methods(study_dir)
     report = write_report(study_dir, check_output_folder(out), verify=verify)
     for name, why in report.logs.skipped:
         console.print(f"[yellow]warning:[/] left out {name}: {why}")
     console.print(f"read {len(report.logs.read)} files in {report.seconds:.1f} s; report: {report.path}")
+
+
+def _check_paper_methods(study_dir: Path) -> None:
+    """The report is the paper's: its tables and statistics are for the paper's five methods."""
+    from analysis.tables import METHODS
+    from bitelab_data import load_toml
+    from study.session import STUDY_FILE
+
+    try:
+        methods = load_toml(study_dir / STUDY_FILE).get("study", {}).get("methods", [])
+    except DataFileError:
+        return  # no or a damaged study.toml: the report reads the sessions and names what it cannot use
+    other = sorted(set(methods) - set(METHODS))
+    if other:
+        fail(f"{str(study_dir)!r} compares methods {other} beside the paper's; the report's tables and statistics are "
+             f"for the paper's methods ({', '.join(METHODS)}) only. Run such a study with those, or compare a tuned "
+             f"method with benchmarks/tuning_value.py")
 
 
 def main() -> None:  # pragma: no cover

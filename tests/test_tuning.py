@@ -328,6 +328,9 @@ def test_a_study_runs_and_resumes_with_a_tuned_method(straight, tmp_path):
     assert "from " in (tmp_path / "study" / "methods.toml").read_text()
     result = run_cli("study", "resume", tmp_path / "study", "--yes")
     assert result.exit_code == 0 and "(0 to run)" in result.output
+    result = run_cli("analyze", tmp_path / "study", "--out", tmp_path / "report")  # the paper's report: its methods
+    assert result.exit_code == 2 and "compares methods ['tuned_3'] beside the paper's" in " ".join(result.output.split())
+    assert not (tmp_path / "report").exists()
 
 
 
