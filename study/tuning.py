@@ -376,6 +376,7 @@ def open_history(folder: Path, config: dict, baseline: Mapping[str, float]) -> "
         study.set_user_attr("config", config)
     elif stored != config:
         differ = sorted(k for k in set(stored) | set(config) if stored.get(k) != config.get(k))
+        differ = [k for k in differ if k != "slots"] or differ  # (the slots follow from the participant)
         raise TuningError(f"{folder} holds a tuning run with other settings ({', '.join(f'{k}: {stored.get(k)!r}' for k in differ)}; "
                           f"now {', '.join(f'{k}: {config.get(k)!r}' for k in differ)}); continue it with those or "
                           f"use a new --out")
