@@ -54,9 +54,10 @@ def register(app: typer.Typer) -> None:
         check_output_folder(out)
         participant = TuningParticipant.from_seed(participant_seed, food or None)
         total = budget if budget is not None else config.budget
+        per = len(participant.foods) * config.trials_per_food
         console.print(f"tuning participant seed {participant_seed} (person seed {participant.person_seed}) on "
-                      f"{', '.join(participant.foods)}: {total} evaluations of {len(participant.foods) * config.trials_per_food} "
-                      f"trials, sampler seed {seed}, into {out}", highlight=False)
+                      f"{', '.join(participant.foods)}: {total} evaluations of {per} trial{'s' * (per != 1)}, "
+                      f"sampler seed {seed}, into {out}", highlight=False)
 
         from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn, \
             TimeRemainingColumn

@@ -325,7 +325,10 @@ def test_a_study_runs_and_resumes_with_a_tuned_method(straight, tmp_path):
     study = open_study(tmp_path / "study")
     records = [r for r in study_records(study)["P01"] if r["kind"] == "trial"]
     assert sorted(r["method"] for r in records) == ["ours", "tuned_3"]
-    assert "from " in (tmp_path / "study" / "methods.toml").read_text()
+    kept = (tmp_path / "study" / "methods.toml").read_text()  # the study's copy, with the tuned method's source
+    assert f"# from {out / 'methods.toml'}:\n# Tuned (participant seed 3): bitelab tune --participant-seed 3" in kept
+    assert load_methods(extra=[tmp_path / "study" / "methods.toml"])["tuned_3"] == \
+        load_methods(extra=[out / "methods.toml"])["tuned_3"]
     result = run_cli("study", "resume", tmp_path / "study", "--yes")
     assert result.exit_code == 0 and "(0 to run)" in result.output
     result = run_cli("analyze", tmp_path / "study", "--out", tmp_path / "report")  # the paper's report: its methods
