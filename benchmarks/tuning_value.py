@@ -55,11 +55,12 @@ def run_participant(seed: int, root: str, budget: int, per_food: int) -> dict:
 
 
 def paired_p(a: list[float], b: list[float]) -> str:
+    """Wilcoxon p of b - a over participants, and how many differ each way."""
     d = np.asarray(b, float) - np.asarray(a, float)
     d = d[np.isfinite(d)]
     if len(d) == 0 or not np.any(d != 0):
         return "- (no differences)"
-    return f"{wilcoxon(d).pvalue:.3f} (n={int(np.sum(d != 0))} nonzero)"
+    return f"{wilcoxon(d).pvalue:.3f} (tuned lower for {int(np.sum(d < 0))}, higher for {int(np.sum(d > 0))})"
 
 
 def mean_measure(experiences: list[dict], key: str) -> float:
@@ -74,15 +75,15 @@ def report(rows: list[dict], args) -> None:
           f"each (Ours first), {rows[0]['tuning'][0].trials} tuning trials per evaluation, {n_held} held-out trials "
           f"per method ({args.held_out_per_food} per food)")
     print("comfort: the participant's mean comfort discomfort (lower is better); bites: successes / trials\n")
-    head = f"{'seed':>4} {'foods':<32} {'best':>4} | {'tuning: Ours':>18} {'tuned':>18} | {'held out: Ours':>18} {'tuned':>18}"
+    head = f"{'seed':>4} {'foods':<38} {'best':>4} | {'tuning: Ours':>14} {'tuned':>14} | {'held out: Ours':>14} {'tuned':>14}"
     print(head)
     print("-" * len(head))
     cell = lambda s: f"{s.successes}/{s.trials} {s.comfort:6.3f}" + ("!" * s.stops)  # noqa: E731
     for r in rows:
         t_ours, t_tuned = r["tuning"]
         h_ours, h_tuned = r["held"]["ours"][0], r["held"]["tuned"][0]
-        print(f"{r['seed']:>4} {', '.join(r['foods']):<32} {r['evaluation']:>4} | {cell(t_ours):>18} {cell(t_tuned):>18} | "
-              f"{cell(h_ours):>18} {cell(h_tuned):>18}")
+        print(f"{r['seed']:>4} {', '.join(r['foods']):<38} {r['evaluation']:>4} | {cell(t_ours):>14} {cell(t_tuned):>14} | "
+              f"{cell(h_ours):>14} {cell(h_tuned):>14}")
     print("(best: the evaluation the tuned gains come from, 0 = Ours kept; '!' marks a safety stop)\n")
 
     def column(which, method, attr):
@@ -97,6 +98,12 @@ def report(rows: list[dict], args) -> None:
         a, b = column("held", "ours", attr), column("held", "tuned", attr)
         print(f"  held-out trials, {label + ':':<11} Ours mean {np.mean(a):.3f}, tuned {np.mean(b):.3f}, "
               f"p = {paired_p(a, b)}")
+    order = [np.sign(np.subtract(r["held"]["tuned"][0].key, r["held"]["ours"][0].key)) for r in rows]
+    first = [next((int(x) for x in o if x != 0), 0) for o in order]
+    print(f"  held-out trials in the tuner's order (safety stops, then failures, then comfort): tuned better for "
+          f"{first.count(-1)}, worse for {first.count(1)}, equal for {first.count(0)} participants")
+    stops = [sum(r["held"][m][0].stops for r in rows) for m in ("ours", "tuned")]
+    print(f"  held-out safety stops in all: Ours {stops[0]}, tuned {stops[1]}")
     print("\nheld-out comfort measures, mean over each participant's trials, then over participants:")
     print(f"  {'measure':<26} {'Ours':>10} {'tuned':>10}   p (paired over participants)")
     for key in comfort_measures():
