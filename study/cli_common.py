@@ -5,23 +5,25 @@ from __future__ import annotations
 
 import os
 import tempfile
+from collections.abc import Sequence
 from pathlib import Path
 
 import typer
 from rich.console import Console
+from rich.markup import escape
 
 console = Console()
 
 
 def fail(message: str) -> None:
     """Bad input: say what and what is allowed, exit with code 2."""
-    console.print(f"[bold red]error:[/] {message}")
+    console.print(f"[bold red]error:[/] {escape(message)}")  # (messages quote TOML tables: [method.NAME])
     raise typer.Exit(code=2)
 
 
 def fail_machine(message: str) -> None:
     """The machine failed (disk full, permissions changed underway): say what, exit with code 1."""
-    console.print(f"[bold red]error:[/] {message}")
+    console.print(f"[bold red]error:[/] {escape(message)}")
     raise typer.Exit(code=1)
 
 
@@ -67,3 +69,23 @@ def check_output_folder(path: Path, option: str = "--out") -> Path:
     except OSError as e:
         fail(f"{option} {str(path)!r}: cannot write in this folder ({e.strerror})")
     return path
+
+
+METHODS_OPTION_HELP = ("A methods TOML whose [method.NAME] tables are added to data/methods.toml's (e.g. the "
+                       "methods.toml `bitelab tune` writes); repeat for more.")
+
+
+def load_methods_checked(extra: Sequence[Path] | None = None, option: str = "--methods") -> dict:
+    """data/methods.toml's methods and those of the `extra` files, or exit 2 naming what is wrong."""
+    from bitelab_data import DataFileError
+    from controller.config import load_methods
+
+    extra = [Path(p) for p in extra or ()]
+    for path in extra:
+        if not path.is_file():
+            fail(f"{option} {str(path)!r} is not a file; give a methods TOML with [method.NAME] tables like "
+                 f"data/methods.toml (e.g. the methods.toml `bitelab tune` writes)")
+    try:
+        return load_methods(extra=extra)
+    except DataFileError as e:
+        fail(str(e))

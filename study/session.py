@@ -5,6 +5,8 @@ Folder layout of a study (DIR):
 
     DIR/study.toml                       the protocol used (resolved), seed, participant mode and
                                          ids; marks DIR as a study (written first, atomically)
+    DIR/methods.toml                     the methods the study adds to data/methods.toml (`--methods`),
+                                         if any; written before study.toml
     DIR/P01/journal.jsonl                write-ahead log: one JSON line per finished trial and per
                                          answered question, appended and fsync'ed as they happen
     DIR/P01/session.mcap                 the participant's session (metadata, plan, trials, answers,
@@ -67,6 +69,7 @@ from study.log_reader import asset_sha256
 from study.recorder import store_asset, write_atomic
 
 STUDY_FILE = "study.toml"
+ADDED_METHODS_FILE = "methods.toml"  # methods a study adds to data/methods.toml
 SESSION_FILE = "session.mcap"
 JOURNAL_FILE = "journal.jsonl"
 TRIALS_DIR = "trials"
@@ -148,18 +151,49 @@ def is_study(root: Path) -> bool:
     return (Path(root) / STUDY_FILE).exists()
 
 
+def study_methods(root: Path, extra: Sequence[Path] = ()) -> dict:
+    """data/methods.toml's methods, those the study at `root` added (DIR/methods.toml, from
+    `bitelab study run --methods`) and those of `extra` files: name -> MethodConfig."""
+    from controller.config import load_methods
+
+    added = Path(root) / ADDED_METHODS_FILE
+    return load_methods(extra=([added] if added.exists() else []) + [Path(p) for p in extra])
+
+
+def _added_methods_text(files: Sequence[Path]) -> str:
+    """The methods `files` add to data/methods.toml as one TOML text, each file's leading comments
+    (where a tuned method says where it came from) kept above its tables."""
+    from controller.config import load_methods
+
+    known = set(load_methods())
+    parts = ["# Methods this study adds to data/methods.toml (`bitelab study run --methods`); `bitelab study\n"
+             "# resume` reads them from here, so the study does not depend on the files it was given.\n"]
+    for file in files:
+        lines = [line for line in Path(file).read_text().splitlines() if line.strip()]
+        comments = lines[:next((i for i, line in enumerate(lines) if not line.startswith("#")), len(lines))]
+        added = {n: m.to_table() for n, m in load_methods(extra=[file]).items() if n not in known}
+        parts.append("\n".join([f"# from {file}:", *comments, tomli_w.dumps({"method": added})]))
+    return "\n".join(parts)
+
+
 def create_study(root: Path, protocol: Protocol, seed: int, *, mode: str = "virtual",
-                 participant_ids: Sequence[str] | None = None) -> Study:
-    """Write DIR/study.toml (atomically) for a new study; DIR must not hold a study."""
+                 participant_ids: Sequence[str] | None = None, methods_files: Sequence[Path] = ()) -> Study:
+    """Write DIR/study.toml (atomically) for a new study; DIR must not hold a study. `methods_files`:
+    methods TOMLs whose [method.NAME] tables the study adds (copied to DIR/methods.toml first)."""
     root = Path(root)
     if mode not in MODES:
         raise StudyError(f"participant mode {mode!r} is not allowed; use one of {list(MODES)}")
     if is_study(root):
         raise StudyError(f"{root} already holds a study ({STUDY_FILE}); continue it with `bitelab study resume`")
     plan = make_plan(protocol, seed, participant_ids)  # validates seed and ids before anything is written
+    unknown = sorted(set(protocol.methods) - set(study_methods(root, methods_files)))
+    if unknown:
+        raise StudyError(f"the protocol's methods {unknown} are neither in data/methods.toml nor in a --methods file")
     study = Study(root, protocol, seed, mode, tuple(p.participant for p in plan.participants), version("bitelab"),
                   data_digests())
     root.mkdir(parents=True, exist_ok=True)
+    if methods_files:
+        write_atomic(root / ADDED_METHODS_FILE, _added_methods_text(methods_files).encode())
     tables = protocol.to_tables()
     tables["run"] = {"seed": seed, "participant_mode": mode, "participant_ids": list(study.participant_ids),
                      "software_version": study.software_version, "data_sha256": study.data_sha256}
@@ -178,11 +212,10 @@ def open_study(root: Path) -> Study:
         raise StudyError(f"{root} is not a folder; give the folder `bitelab study run --out` created")
     if not path.exists():
         raise StudyError(f"{root} holds no study ({STUDY_FILE} is missing); start one with `bitelab study run`")
-    from controller.config import load_methods
     from sim.food import load_foods
 
     tables = load_toml(path)
-    protocol = protocol_from_tables(tables, methods_available=list(load_methods()),
+    protocol = protocol_from_tables(tables, methods_available=list(study_methods(root)),
                                     foods_available=list(load_foods()), where=str(path))
     run = tables.get("run")
     if not isinstance(run, dict) or sorted(run) != sorted(_RUN_KEYS):
@@ -275,7 +308,7 @@ class Journal:
 
 # -------------------------------------------------------------------------------- trial files
 def inspect_trial_file(path: Path) -> tuple[str, dict | None]:
-    """("missing" | "corrupt" | "valid", {"spec", "outcome"} metadata of a valid file)."""
+    """("missing" | "corrupt" | "valid", {"spec", "method", "outcome"} metadata of a valid file)."""
     from mcap.reader import make_reader
 
     from study.log_reader import LogFileError, verify_log
@@ -296,7 +329,7 @@ def inspect_trial_file(path: Path) -> tuple[str, dict | None]:
                 pass
         trial = {k: json.loads(v) for k, v in meta["bitelab.trial"].items()}
         outcome = {k: json.loads(v) for k, v in meta["bitelab.outcome"].items()}
-        return "valid", {"spec": trial["spec"], "outcome": outcome}
+        return "valid", {"spec": trial["spec"], "method": trial.get("method"), "outcome": outcome}
     except Exception:  # noqa: BLE001 - any failure to read it back means the file is not usable
         return "corrupt", None
 
@@ -450,9 +483,9 @@ def _check_journal(journal: Journal, pplan: ParticipantPlan) -> None:
         last = position[key]
 
 
-def _stale_temporaries(pdir: Path) -> None:
+def remove_stale_temporaries(*folders: Path) -> None:
     """Temporary files of writes a kill interrupted: never complete, never anyone's data."""
-    for folder in (pdir, pdir / TRIALS_DIR):
+    for folder in folders:
         if folder.is_dir():
             for tmp in folder.glob(".*.partial"):
                 tmp.unlink()
@@ -461,7 +494,7 @@ def _stale_temporaries(pdir: Path) -> None:
 def run_participant(study: Study, pid: str, *, confirm: ConfirmFn = confirm_all,
                     participant: Participant | None = None, on_event: EventFn | None = None) -> ParticipantSummary:
     """Run (or continue) one participant's session to the end of its plan."""
-    from controller.config import load_controller_params, load_methods
+    from controller.config import load_controller_params
     from sim.food import load_foods
     from study.questionnaire import VirtualParticipant
     from study.trial import TrialSpec, run_trial
@@ -469,13 +502,13 @@ def run_participant(study: Study, pid: str, *, confirm: ConfirmFn = confirm_all,
     pdir = study.participant_dir(pid)
     pplan = study.plan.participant(pid)
     (pdir / TRIALS_DIR).mkdir(parents=True, exist_ok=True)
-    _stale_temporaries(pdir)
+    remove_stale_temporaries(pdir, pdir / TRIALS_DIR)
     journal = Journal(pdir / JOURNAL_FILE)
     _check_journal(journal, pplan)
     if participant is None:
         participant = VirtualParticipant(study.seed, pplan.index)
     traits = participant.traits.to_dict() if hasattr(participant, "traits") else None
-    methods, foods, params = load_methods(), load_foods(), load_controller_params()
+    methods, foods, params = study_methods(study.root), load_foods(), load_controller_params()
     recorded = {r["trial_index"]: r for r in journal.records if r["kind"] == "trial"}
     answered = {r["question"]: r for r in journal.records if r["kind"] == "answer"}
     labels = pplan.sorted_labels
