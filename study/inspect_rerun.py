@@ -348,7 +348,23 @@ def log_force(rec: rr.RecordingStream, log: TrialLog) -> tuple[float, float]:
     return force_axis_range_N(f, bite, stop)
 
 
+# Short labels and a colour per phase: a phase of a few hundred ms is a narrow bar whose label is
+# cut off, so the colour tells it (the confirmations grey, perception blue, moving green, the
+# transfer orange, the stops red).
+PHASE_STYLE = {
+    "confirm_scan": ("confirm", (150, 150, 150)), "scan_move": ("to scan", (120, 170, 230)),
+    "scan": ("scan", (40, 110, 200)), "face_move": ("to face", (140, 120, 220)), "face_detect": ("face", (90, 60, 190)),
+    "confirm_approach": ("confirm", (150, 150, 150)), "approach": ("approach", (80, 170, 80)),
+    "entry": ("entry", (240, 160, 40)), "wait_bite": ("bite", (220, 100, 20)), "exit": ("exit", (60, 140, 60)),
+    "done": ("done", (200, 200, 200)), "safety_stop": ("STOP", (220, 30, 30)), "estop": ("E-STOP", (160, 0, 0)),
+    "aborted": ("aborted", (120, 60, 60)),
+}
+
+
 def log_phase(rec: rr.RecordingStream, log: TrialLog) -> None:
+    styled = [p for p in log.phases if p in PHASE_STYLE]
+    rec.log("phase", rr.StateConfiguration(values=styled, labels=[PHASE_STYLE[p][0] for p in styled],
+                                           colors=[PHASE_STYLE[p][1] for p in styled]), static=True)
     ph = log.state["phase"][:, 0]
     change = np.flatnonzero(np.r_[True, ph[1:] != ph[:-1]]) if len(ph) else np.zeros(0, int)
     names = np.asarray(log.phases, dtype=object)[ph[change]]

@@ -261,3 +261,15 @@ def test_the_force_view_fits_the_signals_and_shows_the_stop_line_only_near_it():
     quiet = np.zeros((3, 3))
     assert force_axis_range_N(quiet, 0.3, 3.0) == pytest.approx((-1.15 * 0.3, 1.15 * 0.3))  # the bite threshold at least
     assert np.isfinite(force_axis_range_N(np.array([[np.nan, 0.0, 0.0], [0.1, 0.1, 0.1]]), 0.3, 3.0)).all()
+
+
+def test_every_phase_has_a_short_label_and_a_colour_of_its_own_kind():
+    from controller.types import Phase
+    from study.inspect_rerun import PHASE_STYLE
+
+    assert set(PHASE_STYLE) == {p.value for p in Phase}
+    assert all(len(label) <= 8 for label, _ in PHASE_STYLE.values())
+    # moving and perceiving phases are told apart by colour even where their labels are cut off
+    moving = {p: PHASE_STYLE[p][1] for p in ("scan_move", "scan", "face_move", "face_detect", "approach", "entry",
+                                             "wait_bite", "exit")}
+    assert len(set(moving.values())) == len(moving)
