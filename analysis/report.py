@@ -12,7 +12,7 @@ from analysis import figures, tables
 from analysis.paper_reference import load_paper_reference
 from analysis.stats import ANOVA_ON_RANKS_NOTE
 from analysis.study_logs import StudyLogs, fork_trajectory, read_study
-from study.log_reader import LogFileError
+from study.log.reader import LogFileError
 
 TRAJECTORY_METHODS = ("less_reactive", "more_reactive", "ours")
 

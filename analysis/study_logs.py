@@ -16,8 +16,8 @@ import numpy as np
 import pandas as pd
 from mcap.reader import make_reader
 
-from study.log_reader import NO_DATA_CRC, LogFileError, read_state, read_trial_info, verify_log
-from study.log_schema import decoder_factories
+from study.log.reader import NO_DATA_CRC, LogFileError, read_state, read_trial_info, verify_log
+from study.log.schema import decoder_factories
 
 SESSION_FILE = "session.mcap"
 FOOD_PROPERTIES = ("shape", "size", "deformability")  # the paper's food classes, from each trial's food record
@@ -44,7 +44,7 @@ def _read_json_topics(path: Path, topics: set[str]) -> tuple[dict, dict[str, lis
 
 def read_study(root: Path, verify: bool = False) -> StudyLogs:
     """Read every session and trial file under `root`; with `verify`, check every byte of each
-    (study.log_reader.verify_log) and leave out, named, any that is damaged anywhere (without it,
+    (study.log.reader.verify_log) and leave out, named, any that is damaged anywhere (without it,
     the parts read are checked: metadata, the outcome's chunk)."""
     root = Path(root)
     if not root.is_dir():
@@ -165,6 +165,6 @@ def _has_mcap_magic(path: Path) -> bool:
 
 def fork_trajectory(path: Path) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """(t_s (N,), planned (N, 3), actual (N, 3)) fork-tip positions of one trial; a damaged file
-    raises study.log_reader.LogFileError naming it (its chunks' CRCs are checked)."""
+    raises study.log.reader.LogFileError naming it (its chunks' CRCs are checked)."""
     state = read_state(path)
     return state["t_s"][:, 0].astype(float), state["p_fork_desired_m"].astype(float), state["p_fork_m"].astype(float)

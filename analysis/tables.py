@@ -29,7 +29,7 @@ from tabulate import tabulate
 from analysis import stats
 from analysis.paper_reference import PROPERTIES, PaperReference, classify_foods, compare_to_paper, load_paper_reference
 from sim.outcome import OUTCOMES  # the vocabularies are defined once, where they are made
-from study.protocol import CATEGORIES, HEAD_MOVEMENT_SCALE
+from study.session.protocol import CATEGORIES, HEAD_MOVEMENT_SCALE
 
 # ------------------------------------------------------------------------------------ schema
 METHODS = ("fixed_pose", "more_reactive", "less_reactive", "ours", "human_oracle")  # the paper's row order

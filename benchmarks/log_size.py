@@ -17,9 +17,9 @@ from pathlib import Path
 import zstandard
 from mcap.reader import make_reader
 
-from study.log_reader import read_state
-from study.log_schema import DERIVED_STATE_FIELDS, STATE_BLOCK_TICKS, STATE_CODING, STATE_DTYPES, STATE_FIELDS
-from study.state_coding import encode_column
+from study.log.reader import read_state
+from study.log.schema import DERIVED_STATE_FIELDS, STATE_BLOCK_TICKS, STATE_CODING, STATE_DTYPES, STATE_FIELDS
+from study.log.state_coding import encode_column
 
 
 def trial_files(paths: list[Path]) -> list[Path]:

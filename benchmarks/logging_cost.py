@@ -4,9 +4,9 @@ per trial and per channel, and the time to read a trial back and to build its re
 
     .venv/bin/python benchmarks/logging_cost.py [--repeats 3] [--method ours] [--food strawberry]
 
-The tick's row of the log is written inside the compiled tick (study.closed_loop.record_row), so
+The tick's row of the log is written inside the compiled tick (study.trial.closed_loop.record_row), so
 its cost is the trial with a file against the same trial without one, less the write; the write is
-timed inside a real trial (study.trial.write_trial_mcap wrapped with a timer); the transform
+timed inside a real trial (study.trial.runner.write_trial_mcap wrapped with a timer); the transform
 snapshot, which run_trial does every TF_EVERY_TICKS ticks, is timed on the same scene the same way.
 """
 
@@ -19,9 +19,9 @@ from pathlib import Path
 
 import numpy as np
 
-import study.trial as trial_module
-from study.log_reader import read_trial
-from study.trial import TF_BODIES, TF_EVERY_TICKS, TrialSpec, run_trial
+import study.trial.runner as trial_module
+from study.log.reader import read_trial
+from study.trial.runner import TF_BODIES, TF_EVERY_TICKS, TrialSpec, run_trial
 
 
 def timed_trial(spec: TrialSpec, out: Path | None) -> dict:
@@ -101,7 +101,7 @@ def main() -> None:
         t0 = time.perf_counter()
         log = read_trial(path)
         read_s = time.perf_counter() - t0
-        from study.inspect_rerun import inspect_trial
+        from study.tools.inspect_rerun import inspect_trial
 
         inspect_s = inspect_trial(path, tmp / "t0.rrd").seconds
         rrd_bytes = (tmp / "t0.rrd").stat().st_size
@@ -134,7 +134,7 @@ def main() -> None:
     print(f"  {'topic':22s} {'messages':>8s} {'raw bytes':>11s} {'zstd bytes':>11s}")
     for topic, n, raw, comp in channels:
         print(f"  {topic:22s} {n:8d} {raw:11d} {comp:11d}")
-    print(f"read back (study.log_reader.read_trial): {read_s:.2f} s for {log.n_ticks} ticks")
+    print(f"read back (study.log.reader.read_trial): {read_s:.2f} s for {log.n_ticks} ticks")
     print(f"inspect --save (read + rerun recording + write): {inspect_s:.2f} s, .rrd {rrd_bytes / 1e6:.1f} MB")
 
 

@@ -19,8 +19,8 @@ import time
 
 import numpy as np
 
-from study.protocol import ParticipantPlan, load_protocol, make_plan
-from study.trial import TrialSpec, run_trial
+from study.session.protocol import ParticipantPlan, load_protocol, make_plan
+from study.trial.runner import TrialSpec, run_trial
 
 PAPER = {  # the paper's Table (66 trials per method): success, bite failure, drop, imprecise
     "fixed_pose": (65, 0, 1, 0), "more_reactive": (59, 6, 0, 1), "less_reactive": (63, 2, 0, 1),

@@ -26,8 +26,8 @@ import pandas as pd  # noqa: E402
 
 from analysis.study_logs import read_study  # noqa: E402
 from analysis.tables import anova_table  # noqa: E402
-from study.protocol import load_protocol  # noqa: E402
-from study.session import create_study, open_study, run_study  # noqa: E402
+from study.session.protocol import load_protocol  # noqa: E402
+from study.session.runner import create_study, open_study, run_study  # noqa: E402
 
 IN_MOUTH = ("less_reactive", "more_reactive", "ours")
 PAPER_SUCCESS = {"fixed_pose": 65, "more_reactive": 59, "less_reactive": 63, "ours": 62, "human_oracle": 66}

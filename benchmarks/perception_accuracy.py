@@ -38,7 +38,7 @@ from controller.types import FoodScan  # noqa: E402
 from sim.food import FoodSpec, load_foods  # noqa: E402
 from sim.person import PersonParams  # noqa: E402
 from sim.world import FeedingSim  # noqa: E402
-from study.robot_interface import SimRobot  # noqa: E402
+from study.trial.robot import SimRobot  # noqa: E402
 
 NECK = ("neck_x", "neck_y", "neck_z", "neck_pitch", "neck_yaw")
 HEAD_POSE_RANGE = np.array([0.02, 0.02, 0.02, 0.2, 0.3])  # m, m, m, rad, rad: uniform +- these
@@ -157,7 +157,7 @@ def main() -> None:
     print(f"  once per process: dlib models {t_dlib:.2f} s")
 
     if args.trials:
-        from study.trial import TrialSpec, run_trial
+        from study.trial.runner import TrialSpec, run_trial
 
         for mode in ("ground_truth", "camera"):
             walls = []

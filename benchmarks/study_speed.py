@@ -21,8 +21,8 @@ from pathlib import Path
 
 os.environ.setdefault("MUJOCO_GL", "egl")  # the cameras render offscreen
 
-from study.protocol import load_protocol  # noqa: E402
-from study.session import create_study, run_study  # noqa: E402
+from study.session.protocol import load_protocol  # noqa: E402
+from study.session.runner import create_study, run_study  # noqa: E402
 
 PAPER_PARTICIPANTS = 11
 

@@ -19,7 +19,7 @@ import sim  # noqa: F401  (chooses MUJOCO_GL=egl before mujoco loads)
 import mujoco  # noqa: E402
 from sim.food import load_foods
 from sim.world import build_model
-from study.trial import TrialSpec, run_trial
+from study.trial.runner import TrialSpec, run_trial
 
 
 def raw_mj_step_rate(n_steps: int) -> float:

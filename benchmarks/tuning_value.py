@@ -1,5 +1,5 @@
 """Validation (not a test): what per-person gains are worth. Tunes the gains of N virtual
-participants (`bitelab tune`'s study.tuning.tune, a fixed budget each), then feeds each participant
+participants (`bitelab tune`'s study.session.tuning.tune, a fixed budget each), then feeds each participant
 held-out trials (new seeds: the participant's own held-out stream, same foods, same person and
 questionnaire model) with Ours and with its tuned method, and compares them paired over
 participants (Wilcoxon signed-rank, two-sided, scipy).
@@ -10,7 +10,7 @@ participants (Wilcoxon signed-rank, two-sided, scipy).
 Participant seed s is P01 of `bitelab study run --seed s`; its foods are its 3 foods of
 data/study.toml's plan. Tuning trials: each food once per evaluation (data/tuning.toml); every
 trial, tuning or held out, starts from the participant's initial trust. Comfort is the
-participant's own mean comfort discomfort (study/questionnaire.py; lower is better). Without --out
+participant's own mean comfort discomfort (study/session/questionnaire.py; lower is better). Without --out
 the trial files go to a temporary folder that is removed at the end (~1.3 MB a trial); with --out
 they are kept and a second run with the same arguments resumes.
 """
@@ -28,8 +28,8 @@ import numpy as np
 from scipy.stats import wilcoxon
 
 from controller.config import load_methods
-from study.questionnaire import load_questionnaire_priors
-from study.tuning import TuningParticipant, evaluate, gains_of, held_out_slots, load_tuning_config, tune
+from study.session.questionnaire import load_questionnaire_priors
+from study.session.tuning import TuningParticipant, evaluate, gains_of, held_out_slots, load_tuning_config, tune
 
 
 def comfort_measures() -> list[str]:

@@ -1,5 +1,5 @@
 """numba's options for bitelab's compiled kernels (sim.kernels, controller.compiled,
-study.closed_loop), with an on-disk cache that cannot go stale.
+study.trial.closed_loop), with an on-disk cache that cannot go stale.
 
 numba's `cache=True` keys a function's cached machine code on its own source file only: a kernel
 that calls a kernel of another module, or reads another module's layout constants, would keep
@@ -24,10 +24,10 @@ def kernel_sources_sha256(root: Path = _ROOT) -> str:
     """sha256 over the paths and contents of the modules of PACKAGES that compile with numba."""
     digest = hashlib.sha256()
     for package in PACKAGES:
-        for path in sorted((root / package).glob("*.py")):
+        for path in sorted((root / package).rglob("*.py")):
             text = path.read_bytes()
             if b"njit" in text:
-                digest.update(path.name.encode() + b"\0" + text + b"\0")
+                digest.update(str(path.relative_to(root)).encode() + b"\0" + text + b"\0")
     return digest.hexdigest()
 
 

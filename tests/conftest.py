@@ -41,7 +41,7 @@ def gt_states():
     from sim.food import load_foods
     from sim.person import PersonParams
     from sim.world import FeedingSim
-    from study.robot_interface import SimRobot
+    from study.trial.robot import SimRobot
 
     chain = load_fork_chain()
     rng = np.random.default_rng(0)

@@ -12,10 +12,10 @@ from controller.kinematics import load_fork_chain
 from sim.food import load_foods
 from sim.person import PersonParams
 from sim.world import FeedingSim
-from study.closed_loop import run_closed_loop
-from study.recorder import STATE_COLUMNS, StateBuffer
-from study.robot_interface import SimRobot
-from study.trial import PHASE_INDEX, TrialSpec, run_trial
+from study.trial.closed_loop import run_closed_loop
+from study.log.writer import STATE_COLUMNS, StateBuffer
+from study.trial.robot import SimRobot
+from study.trial.runner import PHASE_INDEX, TrialSpec, run_trial
 
 pytestmark = pytest.mark.slow  # every test here runs full trials or studies
 
@@ -60,7 +60,7 @@ def test_a_trial_gives_the_same_bytes_alone_in_a_new_process_and_after_other_tri
     run_trial(TrialSpec("more_reactive", "carrot", 1), tmp_path / "other.mcap")
     run_trial(TrialSpec("ours", "cheesecake", 9), tmp_path / "same_food.mcap")
     run_trial(spec, tmp_path / "after.mcap")
-    code = ("import sys; from pathlib import Path; from study.trial import TrialSpec, run_trial; "
+    code = ("import sys; from pathlib import Path; from study.trial.runner import TrialSpec, run_trial; "
             f"run_trial(TrialSpec{tuple(spec.__dict__.values())[:3]!r}, Path(sys.argv[1]))")
     subprocess.run([sys.executable, "-c", code, str(tmp_path / "alone.mcap")], check=True)
     assert (tmp_path / "after.mcap").read_bytes() == (tmp_path / "alone.mcap").read_bytes()

@@ -14,8 +14,8 @@ from controller.types import Phase
 from sim.food import load_foods
 from sim.person import PersonParams
 from sim.world import FeedingSim
-from study.robot_interface import SimRobot
-from study.trial import TrialSpec, run_trial
+from study.trial.robot import SimRobot
+from study.trial.runner import TrialSpec, run_trial
 
 METHODS = load_methods()
 PARAMS = load_controller_params()

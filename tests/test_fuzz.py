@@ -10,10 +10,10 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
 from bitelab_data import DataFileError
-from study.log_reader import LogFileError, read_trial, verify_log
-from study.log_schema import STATE_FIELDS
-from study.protocol import load_protocol
-from study.recorder import BodyPoses, StateBuffer, write_trial_mcap
+from study.log.reader import LogFileError, read_trial, verify_log
+from study.log.schema import STATE_FIELDS
+from study.session.protocol import load_protocol
+from study.log.writer import BodyPoses, StateBuffer, write_trial_mcap
 
 FUZZ = settings(max_examples=150, deadline=None, derandomize=True,
                 suppress_health_check=[HealthCheck.function_scoped_fixture])

@@ -17,15 +17,15 @@ import pytest
 from mcap.reader import make_reader
 from typer.testing import CliRunner
 
-import study.replay as replay_module
+import study.tools.replay as replay_module
 from sim.person import Person
 from study.cli import app
-from study.inspect_rerun import force_axis_range_N, inspect_trial, live_viewer
-from study.log_reader import read_state, read_trial, read_trial_info
-from study.log_schema import STATE_FIELDS, TOPIC_STATE, StateColumns
-from study.state_coding import encode_column
-from study.replay import first_divergence
-from study.trial import TrialSpec, run_trial
+from study.tools.inspect_rerun import force_axis_range_N, inspect_trial, live_viewer
+from study.log.reader import read_state, read_trial, read_trial_info
+from study.log.schema import STATE_FIELDS, TOPIC_STATE, StateColumns
+from study.log.state_coding import encode_column
+from study.tools.replay import first_divergence
+from study.trial.runner import TrialSpec, run_trial
 
 RERUN = shutil.which("rerun", path=str(Path(sys.executable).parent)) or shutil.which("rerun")
 PERCEPTION_TOPICS = ("/camera/wrist/image", "/camera/scan/image", "/scan/points", "/scan/result", "/face/detection")
@@ -120,7 +120,7 @@ def test_inspect_works_without_the_perception_channels(trial_file, tmp_path):
 
 @pytest.mark.slow
 def test_force_plot_is_in_the_mouth_frame(trial_file):
-    from study.inspect_rerun import force_in_mouth_frame
+    from study.tools.inspect_rerun import force_in_mouth_frame
 
     log = read_trial(trial_file, topics=["/events"])
     f = force_in_mouth_frame(log)
@@ -265,7 +265,7 @@ def test_the_force_view_fits_the_signals_and_shows_the_stop_line_only_near_it():
 
 def test_every_phase_has_a_short_label_and_a_colour_of_its_own_kind():
     from controller.types import Phase
-    from study.inspect_rerun import PHASE_STYLE
+    from study.tools.inspect_rerun import PHASE_STYLE
 
     assert set(PHASE_STYLE) == {p.value for p in Phase}
     assert all(len(label) <= 8 for label, _ in PHASE_STYLE.values())

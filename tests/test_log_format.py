@@ -18,15 +18,15 @@ from typer.testing import CliRunner
 from sim.head_track import HeadTrack, HeadTrackError, track_from_function
 from sim.person import Person, PersonParams
 from study.cli import app
-from study.log_reader import (REQUIRED_TRIAL_KEYS, LogFileError, point_cloud_array, read_state, read_trial,
+from study.log.reader import (REQUIRED_TRIAL_KEYS, LogFileError, point_cloud_array, read_state, read_trial,
                               read_trial_info)
 from controller.wrench_estimation import external_wrench_world
-from study.log_schema import (DERIVED_STATE_FIELDS, LEGACY_STATE_FIELDS, STATE_DTYPES, STATE_FIELDS, TOPIC_STATE,
+from study.log.schema import (DERIVED_STATE_FIELDS, LEGACY_STATE_FIELDS, STATE_DTYPES, STATE_FIELDS, TOPIC_STATE,
                               StateBlock, decoder_factories)
-from study.protobuf_wire import encode_frame_transforms
-from study.recorder import STATE_COLUMNS, BodyPoses, StateBuffer, Writer, write_trial_mcap
-from study.state_coding import decode_column, encode_column
-from study.trial import TF_BODIES, TrialSpec, run_trial
+from study.log.protobuf_wire import encode_frame_transforms
+from study.log.writer import STATE_COLUMNS, BodyPoses, StateBuffer, Writer, write_trial_mcap
+from study.log.state_coding import decode_column, encode_column
+from study.trial.runner import TF_BODIES, TrialSpec, run_trial
 
 DOC = Path(__file__).resolve().parents[1] / "docs" / "log-format.md"
 RERUN = shutil.which("rerun", path=str(Path(sys.executable).parent)) or shutil.which("rerun")
@@ -141,7 +141,7 @@ def test_write_then_read_gives_back_the_same_arrays(tmp_path):
 def test_a_real_trial_round_trips_every_stored_field_exactly(tmp_path, monkeypatch):
     """What the control loop recorded comes back from the file: every stored field bit for bit,
     the recomputed wrench within float32 rounding (a ground-truth trial with a tare, contact and a bite)."""
-    import study.trial as trial_module
+    import study.trial.runner as trial_module
 
     captured = {}
     write = trial_module.write_trial_mcap
@@ -523,7 +523,7 @@ def test_transforms_are_encoded_as_protobuf_would():
 
 @pytest.mark.parametrize("version, readable", [("1", True), ("2", True), ("3", True), ("0", False), ("4", False)])
 def test_the_reader_names_a_files_log_version_and_refuses_ones_it_cannot_read(tmp_path, version, readable):
-    from study.log_reader import read_trial_info
+    from study.log.reader import read_trial_info
 
     buf = StateBuffer(capacity=4)
     for i in range(3):

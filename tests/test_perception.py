@@ -24,7 +24,7 @@ from sim import world as sim_world
 from sim.food import apply_food_to_spec, load_foods
 from sim.person import PersonParams
 from sim.world import FeedingSim
-from study.robot_interface import SimRobot, check_scene_cameras, perception_record
+from study.trial.robot import SimRobot, check_scene_cameras, perception_record
 
 CHAIN = load_fork_chain()
 PARAMS = load_controller_params()
@@ -337,8 +337,8 @@ def test_camera_driver_refuses_a_scene_without_the_face():
 @pytest.mark.slow
 def test_a_face_never_found_ends_the_trial_as_imprecise(monkeypatch):
     """The defined path: retries from the face pose, then the trial ends as Imprecise, with the reason."""
-    from study import robot_interface
-    from study.trial import TrialSpec, run_trial
+    import study.trial.robot as robot_interface
+    from study.trial.runner import TrialSpec, run_trial
 
     capture = robot_interface.SimRobot.expose
 

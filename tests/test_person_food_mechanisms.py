@@ -13,8 +13,8 @@ from controller.types import Phase
 from sim.food import load_foods
 from sim.person import PersonAction, PersonParams, update_trust
 from sim.world import FeedingSim, _surface_points
-from study.robot_interface import SimRobot
-from study.trial import TrialSpec, run_trial
+from study.trial.robot import SimRobot
+from study.trial.runner import TrialSpec, run_trial
 
 CHAIN = load_fork_chain()
 PARAMS = load_controller_params()
@@ -241,7 +241,7 @@ def test_low_trust_makes_people_retract_early():
 @pytest.mark.slow
 def test_an_external_head_track_drives_the_head(tmp_path):
     from sim.head_track import HeadTrack
-    from study.log_reader import read_trial
+    from study.log.reader import read_trial
 
     t = np.array([0.0, 5.0, 60.0])
     offsets = np.array([[0.0, 0.0, 0.0], [0.01, 0.0, 0.0], [0.01, 0.0, 0.0]])  # 1 cm to the left over 5 s

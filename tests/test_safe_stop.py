@@ -8,7 +8,7 @@ import pytest
 
 from controller.config import DataFileError, SafeStopParams, load_controller_params
 from sim.head_track import HeadTrack
-from study.trial import TrialSpec, run_trial
+from study.trial.runner import TrialSpec, run_trial
 
 PARAMS = load_controller_params()
 RIGID = dataclasses.replace(PARAMS, safe_stop=SafeStopParams(hold_s=PARAMS.safe_stop.hold_s))  # the old stop, run on

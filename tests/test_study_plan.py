@@ -11,10 +11,10 @@ import pytest
 from typer.testing import CliRunner
 
 from study.cli import app
-from study.protocol import (CATEGORIES, PlannedTrial, ProtocolError, Questionnaire, balanced_latin_square,
+from study.session.protocol import (CATEGORIES, PlannedTrial, ProtocolError, Questionnaire, balanced_latin_square,
                             check_participant_id, check_participant_ids, load_protocol, make_plan,
                             protocol_from_tables)
-from study.questionnaire import (MEASURES, Observation, VirtualParticipant, parse_ranking, parse_rating,
+from study.session.questionnaire import (MEASURES, Observation, VirtualParticipant, parse_ranking, parse_rating,
                                  parse_yes_no)
 
 METHODS = ["ours", "less_reactive", "more_reactive", "fixed_pose", "human_oracle"]

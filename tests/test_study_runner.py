@@ -17,9 +17,9 @@ from conftest import tiny_protocol_toml
 from typer.testing import CliRunner
 
 from study.cli import app
-from study.log_reader import LogFileError, read_trial, read_trial_info, verify_log
-from study.protocol import load_protocol
-from study.session import (JOURNAL_FILE, STUDY_FILE, create_study, inspect_trial_file, open_study, read_session)
+from study.log.reader import LogFileError, read_trial, read_trial_info, verify_log
+from study.session.protocol import load_protocol
+from study.session.runner import (JOURNAL_FILE, STUDY_FILE, create_study, inspect_trial_file, open_study, read_session)
 
 def TINY_for(participants: int) -> str:
     """N participants x 1 food x 2 methods, no extras. Kept small: every trial is a full simulation."""
@@ -255,12 +255,12 @@ def test_run_names_a_file_in_the_out_path_as_a_file(tmp_path):
 def test_a_full_disk_during_a_study_exits_1_saying_how_to_resume(tmp_path, monkeypatch):
     import errno
 
-    import study.recorder
+    import study.log.writer
 
     def disk_full(*args, **kwargs):
         raise OSError(errno.ENOSPC, "No space left on device")
 
-    monkeypatch.setattr(study.recorder, "_write_transforms", disk_full)
+    monkeypatch.setattr(study.log.writer, "_write_transforms", disk_full)
     out = tmp_path / "study"
     result = run_cli("study", "run", "--out", str(out), "--protocol", str(tiny_protocol(tmp_path)), "--yes")
     assert result.exit_code == 1, result.output

@@ -11,8 +11,8 @@ from mcap.reader import make_reader
 from typer.testing import CliRunner
 
 from study.cli import app
-from study.log_schema import DERIVED_STATE_FIELDS, STATE_WIDTHS, TOPIC_OUTCOME, TOPIC_STATE, decoder_factories
-from study.trial import TrialSpec, run_trial
+from study.log.schema import DERIVED_STATE_FIELDS, STATE_WIDTHS, TOPIC_OUTCOME, TOPIC_STATE, decoder_factories
+from study.trial.runner import TrialSpec, run_trial
 
 pytestmark = pytest.mark.slow  # every test here runs full trials or studies
 
@@ -84,12 +84,12 @@ def test_cli_refuses_a_folder_it_cannot_write_in_before_simulating():
 def test_a_full_disk_during_the_write_exits_1_with_a_message_and_leaves_no_partial_file(tmp_path, monkeypatch):
     import errno
 
-    import study.recorder
+    import study.log.writer
 
     def disk_full(*args, **kwargs):
         raise OSError(errno.ENOSPC, "No space left on device")
 
-    monkeypatch.setattr(study.recorder, "_write_transforms", disk_full)
+    monkeypatch.setattr(study.log.writer, "_write_transforms", disk_full)
     out = tmp_path / "t.mcap"
     result = CliRunner().invoke(app, ["trial", "--out", str(out)], env={"COLUMNS": "300"})
     assert result.exit_code == 1, result.output
@@ -127,8 +127,8 @@ def test_a_declined_confirmation_aborts_the_trial_and_records_it(tmp_path):
 
 
 def test_events_carry_their_facts_as_fields_and_replay_reads_the_decline_from_them(tmp_path):
-    from study.log_reader import LogFileError, read_trial
-    from study.replay import config_from_record
+    from study.log.reader import LogFileError, read_trial
+    from study.tools.replay import config_from_record
 
     path = tmp_path / "declined.mcap"
     run_trial(TrialSpec("ours", "strawberry", 0), path, confirm=lambda stage: stage != "approach",

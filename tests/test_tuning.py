@@ -1,4 +1,4 @@
-"""Per-person gain tuning (study/tuning.py, `bitelab tune`): the search on cheap synthetic objectives
+"""Per-person gain tuning (study/session/tuning.py, `bitelab tune`): the search on cheap synthetic objectives
 (it finds a known optimum within the budget, the same seed gives the same history, a resumed or
 interrupted search equals a straight one, the bounds hold, the baseline is never beaten by a worse
 tuned result), the score's order, the tuned method as a methods.toml table; then real tuning runs
@@ -19,8 +19,8 @@ from typer.testing import CliRunner
 from bitelab_data import DataFileError
 from controller.config import load_methods
 from study.cli import app
-from study.protocol import load_protocol, make_plan
-from study.tuning import (PARAMS, Bounds, Score, TuningConfig, TuningError, TuningParticipant, best, completed,
+from study.session.protocol import load_protocol, make_plan
+from study.session.tuning import (PARAMS, Bounds, Score, TuningConfig, TuningError, TuningParticipant, best, completed,
                           gains_of, load_tuning_config, locked, open_history, optimise, tuned_name, with_gains)
 
 optuna.logging.set_verbosity(optuna.logging.WARNING)
@@ -255,7 +255,7 @@ def straight(tmp_path_factory):
 
 @pytest.mark.slow
 def test_tune_records_every_trial_and_writes_a_tuned_method_no_worse_than_ours(straight, tmp_path):
-    from study.tuning import evaluate, load_history, score_of, tuning_slots
+    from study.session.tuning import evaluate, load_history, score_of, tuning_slots
 
     out, output = straight
     assert "evaluations" in output and "3 evaluations (6 trials run now)" in " ".join(output.split())
@@ -275,11 +275,11 @@ def test_tune_records_every_trial_and_writes_a_tuned_method_no_worse_than_ours(s
 
 @pytest.mark.slow
 def test_an_interrupted_tune_resumes_to_the_straight_runs_history_and_files(straight, tmp_path, monkeypatch):
-    import study.trial
-    from study.tuning import load_history
+    import study.trial.runner
+    from study.session.tuning import load_history
 
     out, _ = straight
-    real, calls = study.trial.run_trial, []
+    real, calls = study.trial.runner.run_trial, []
 
     def killed_in_the_sixth_trial(*args, **kwargs):
         calls.append(args[0])
@@ -287,12 +287,12 @@ def test_an_interrupted_tune_resumes_to_the_straight_runs_history_and_files(stra
             raise KeyboardInterrupt
         return real(*args, **kwargs)
 
-    monkeypatch.setattr(study.trial, "run_trial", killed_in_the_sixth_trial)
+    monkeypatch.setattr(study.trial.runner, "run_trial", killed_in_the_sixth_trial)
     run = tmp_path / "run"
     result = run_cli(*TUNE, "--out", run)
     assert result.exit_code == 130 and "continue with the same command" in result.output
     (run / "trials" / ".E002_01_tofu.mcap.partial").write_bytes(b"torn by the kill")
-    monkeypatch.setattr(study.trial, "run_trial", real)
+    monkeypatch.setattr(study.trial.runner, "run_trial", real)
     result = run_cli(*TUNE, "--out", run)
     assert result.exit_code == 0, result.output
     assert "(1 trial run now)" in result.output  # evaluation 2's first trial was read back from its file
@@ -312,7 +312,7 @@ def test_an_interrupted_tune_resumes_to_the_straight_runs_history_and_files(stra
 
 @pytest.mark.slow
 def test_a_study_runs_and_resumes_with_a_tuned_method(straight, tmp_path):
-    from study.session import open_study, study_records
+    from study.session.runner import open_study, study_records
 
     out, _ = straight
     protocol = tmp_path / "protocol.toml"

@@ -37,8 +37,8 @@ import numpy as np
 import rerun as rr
 import rerun.blueprint as rrb
 
-from study.log_schema import TOPIC_FACE, TOPIC_SCAN_IMAGE, TOPIC_SCAN_POINTS, TOPIC_SCAN_RESULT, TOPIC_WRIST_IMAGE
-from study.log_reader import (FrameSeries, TrialLog, point_cloud_array, quat_wxyz_to_matrix, raw_image_array,
+from study.log.schema import TOPIC_FACE, TOPIC_SCAN_IMAGE, TOPIC_SCAN_POINTS, TOPIC_SCAN_RESULT, TOPIC_WRIST_IMAGE
+from study.log.reader import (FrameSeries, TrialLog, point_cloud_array, quat_wxyz_to_matrix, raw_image_array,
                               read_trial)
 
 APP_ID = "bitelab"
@@ -809,7 +809,7 @@ class LiveViewer:
 
     def __call__(self, trial) -> None:
         """`trial`: the trial's MCAP path, or a TrialResult whose `path` is set."""
-        from study.log_reader import LogFileError
+        from study.log.reader import LogFileError
 
         path = getattr(trial, "path", trial)
         if path is None:

@@ -12,7 +12,7 @@ Folder layout of a study (DIR):
     DIR/P01/session.mcap                 the participant's session (metadata, plan, trials, answers,
                                          status), rewritten atomically from the journal after every
                                          step; complete when status.complete is true
-    DIR/P01/trials/T001_ours_tofu.mcap   one MCAP per trial (study.recorder), in session order;
+    DIR/P01/trials/T001_ours_tofu.mcap   one MCAP per trial (study.log.writer), in session order;
                                          extra trials end in _extra.mcap
     *.corrupt                            a damaged trial file (or journal tail) moved aside on resume
 
@@ -27,13 +27,13 @@ outcome metadata. A missing or damaged file is (moved aside and) run again: the 
 the same bytes, and the outcome must match a journal line that already exists. Questions in the
 journal are not asked again. Trials already on disk are never rewritten.
 
-Session MCAP (JSON channels; `study.log_schema.decoder_factories()` decodes them). Times are
+Session MCAP (JSON channels; `study.log.schema.decoder_factories()` decodes them). Times are
 simulated session time: the sum of the simulated durations of the trials before (no wall clock,
 so the same seed gives the same bytes):
 
     metadata bitelab.session   participant, participant_index, study_seed, person_seed, mode,
                                labels (method -> label), protocol, traits (virtual participant)
-    /session/plan              the participant's plan (study.protocol.ParticipantPlan.to_dict)
+    /session/plan              the participant's plan (study.session.protocol.ParticipantPlan.to_dict)
     /session/trials            one record per trial: trial_index, file, method, label, food,
                                repetition, extra, seed, person_seed, outcome, cause, duration_s,
                                experience, session_t_s
@@ -61,12 +61,12 @@ from typing import Any, Protocol as TypingProtocol
 import tomli_w
 
 from bitelab_data import DataFileError, data_path, load_toml
-from study.protocol import (HEAD_MOVEMENT_SCALE, PlannedTrial, Protocol, ProtocolError, Question, Questionnaire, StudyPlan,
+from study.session.protocol import (HEAD_MOVEMENT_SCALE, PlannedTrial, Protocol, ProtocolError, Question, Questionnaire, StudyPlan,
                             ParticipantPlan, check_participant_id, check_participant_ids, make_plan,
                             protocol_from_tables)
-from study.questionnaire import Observation
-from study.log_reader import asset_sha256
-from study.recorder import store_asset, write_atomic
+from study.session.questionnaire import Observation
+from study.log.reader import asset_sha256
+from study.log.writer import store_asset, write_atomic
 
 STUDY_FILE = "study.toml"
 ADDED_METHODS_FILE = "methods.toml"  # methods a study adds to data/methods.toml
@@ -90,7 +90,7 @@ class StudyError(DataFileError):
 
 
 class Participant(TypingProtocol):
-    """Who answers: study.questionnaire.VirtualParticipant or TerminalParticipant."""
+    """Who answers: study.session.questionnaire.VirtualParticipant or TerminalParticipant."""
 
     def before_trial(self, label: str, food: str, index: int, n_total: int, extra: bool) -> None: ...
 
@@ -257,7 +257,7 @@ def prepare_assets(study: Study) -> list[Path]:
     protocol's foods are written where missing (they are the same bytes every time). Returns what
     was moved aside."""
     from sim.food import load_foods
-    from study.trial import shared_assets
+    from study.trial.runner import shared_assets
 
     moved = []
     if study.assets_dir.is_dir():
@@ -311,7 +311,7 @@ def inspect_trial_file(path: Path) -> tuple[str, dict | None]:
     """("missing" | "corrupt" | "valid", {"spec", "method", "outcome"} metadata of a valid file)."""
     from mcap.reader import make_reader
 
-    from study.log_reader import LogFileError, verify_log
+    from study.log.reader import LogFileError, verify_log
 
     if not path.exists():
         return "missing", None
@@ -423,7 +423,7 @@ def read_session(path: Path) -> dict:
     """A session file's metadata and records: {"metadata", "plan", "trials", "answers", "status"}."""
     from mcap.reader import make_reader
 
-    from study.log_schema import decoder_factories
+    from study.log.schema import decoder_factories
 
     out: dict[str, Any] = {"plan": None, "trials": [], "answers": [], "status": None}
     with open(path, "rb") as f:
@@ -496,8 +496,8 @@ def run_participant(study: Study, pid: str, *, confirm: ConfirmFn = confirm_all,
     """Run (or continue) one participant's session to the end of its plan."""
     from controller.config import load_controller_params
     from sim.food import load_foods
-    from study.questionnaire import VirtualParticipant
-    from study.trial import TrialSpec, run_trial
+    from study.session.questionnaire import VirtualParticipant
+    from study.trial.runner import TrialSpec, run_trial
 
     pdir = study.participant_dir(pid)
     pplan = study.plan.participant(pid)

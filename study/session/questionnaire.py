@@ -29,7 +29,7 @@ from pathlib import Path
 import numpy as np
 
 from bitelab_data import DataFileError, data_path, load_toml
-from study.protocol import (CATEGORIES, HEAD_MOVEMENT, HEAD_MOVEMENT_SCALE, STREAM_JUDGEMENT, STREAM_PERCEPT,
+from study.session.protocol import (CATEGORIES, HEAD_MOVEMENT, HEAD_MOVEMENT_SCALE, STREAM_JUDGEMENT, STREAM_PERCEPT,
                             STREAM_TRAITS, Question, Questionnaire, seed_sequence)
 
 MEASURES = ("lip_force_peak_N", "lip_force_impulse_Ns", "teeth_force_peak_N", "teeth_force_impulse_Ns",

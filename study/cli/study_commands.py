@@ -18,7 +18,7 @@ from typing import Optional
 
 import typer
 
-from study.cli_common import METHODS_OPTION_HELP, console, fail, load_methods_checked
+from study.cli.common import METHODS_OPTION_HELP, console, fail, load_methods_checked
 
 study_app = typer.Typer(add_completion=False, no_args_is_help=True, help=__doc__.splitlines()[0])
 
@@ -37,7 +37,7 @@ def _ask(text: str) -> str:
 def _load_protocol(path: Optional[Path], participants: Optional[int], methods_files: Optional[list[Path]] = None):
     """The protocol, validated against data/methods.toml's methods and those of `methods_files`."""
     from bitelab_data import DataFileError
-    from study.protocol import MAX_PARTICIPANTS, load_protocol
+    from study.session.protocol import MAX_PARTICIPANTS, load_protocol
     if participants is not None and not 1 <= participants <= MAX_PARTICIPANTS:
         fail(f"--participants {participants} is not allowed; use 1..{MAX_PARTICIPANTS}")
     if path is not None and not Path(path).is_file():
@@ -51,7 +51,7 @@ def _load_protocol(path: Optional[Path], participants: Optional[int], methods_fi
 
 
 def _parse_ids(ids: Optional[str], n: int):
-    from study.protocol import ProtocolError, check_participant_ids, default_participant_ids
+    from study.session.protocol import ProtocolError, check_participant_ids, default_participant_ids
     if ids is None:
         return default_participant_ids(n)
     try:
@@ -61,7 +61,7 @@ def _parse_ids(ids: Optional[str], n: int):
 
 
 def _check_only(only: Optional[str], ids) -> list[str]:
-    from study.protocol import ProtocolError, check_participant_id
+    from study.session.protocol import ProtocolError, check_participant_id
     if only is None:
         return list(ids)
     try:
@@ -74,7 +74,7 @@ def _check_only(only: Optional[str], ids) -> list[str]:
 
 
 def _check_run_options(jobs: int, mode: str, yes: bool, seed: int | None = None) -> None:
-    from study.session import MODES
+    from study.session.runner import MODES
     if seed is not None and seed < 0:
         fail(f"--seed {seed} is not allowed; seeds are integers >= 0")
     if mode not in MODES:
@@ -89,7 +89,7 @@ def _check_run_options(jobs: int, mode: str, yes: bool, seed: int | None = None)
 
 
 def _check_new_study_folder(out: Path) -> None:
-    from study.session import STUDY_FILE, is_study
+    from study.session.runner import STUDY_FILE, is_study
     if out.exists():
         if not out.is_dir():
             fail(f"--out {str(out)!r} is a file; give a folder for the study")
@@ -160,7 +160,7 @@ class _Reporter:
 def _summary_table(study) -> None:
     from rich.table import Table
 
-    from study.session import summarize
+    from study.session.runner import summarize
     rows = summarize(study)
     table = Table(title=f"{study.root}: counted trials per method", title_justify="left",
                   caption="ok: successes / counted trials; bite/drop/miss: bite failure, drop, imprecise; stop: safety stop or "
@@ -181,8 +181,8 @@ def _fmt(x: float) -> str:
 def _execute(study, pids: list[str], *, jobs: int, yes: bool, view: bool = False) -> None:
     """Run the participants, with progress, a summary, and a clean exit on Ctrl-C."""
     from bitelab_data import DataFileError
-    from study.questionnaire import TerminalParticipant, ask_until_valid, parse_yes_no
-    from study.session import confirm_all, participant_progress, prepare_assets, run_study
+    from study.session.questionnaire import TerminalParticipant, ask_until_valid, parse_yes_no
+    from study.session.runner import confirm_all, participant_progress, prepare_assets, run_study
     for w in study.warnings:
         console.print(f"[yellow]warning:[/] {w}")
     for path in prepare_assets(study):  # (before the trial files are checked: they name the assets)
@@ -209,7 +209,7 @@ def _execute(study, pids: list[str], *, jobs: int, yes: bool, view: bool = False
     factory = terminal_participant if human else None
     viewer = None
     if view:
-        from study.inspect_rerun import live_viewer
+        from study.tools.inspect_rerun import live_viewer
 
         try:
             viewer = live_viewer(on_error=lambda message: console.print(f"[yellow]viewer:[/] {message}"))
@@ -261,8 +261,8 @@ def run(
                                                        "keeps a copy; a protocol with no method list runs them all."),
 ) -> None:
     """Run a study into a new folder: trials, questionnaires, one session log per participant."""
-    from study.protocol import ProtocolError
-    from study.session import StudyError, create_study
+    from study.session.protocol import ProtocolError
+    from study.session.runner import StudyError, create_study
     _check_run_options(jobs, participant_mode, yes, seed)
     proto = _load_protocol(protocol, participants, methods_files)
     id_list = _parse_ids(ids, proto.participants)
@@ -288,7 +288,7 @@ def resume(
 ) -> None:
     """Continue a study that was stopped: losing at most the trial that was running."""
     from bitelab_data import DataFileError
-    from study.session import open_study
+    from study.session.runner import open_study
     try:
         study = open_study(study_dir)
     except DataFileError as e:
@@ -310,7 +310,7 @@ def plan(
     """Print the study's plan without running anything."""
     from rich.table import Table
 
-    from study.protocol import PlannedTrial, make_plan
+    from study.session.protocol import PlannedTrial, make_plan
     if seed < 0:
         fail(f"--seed {seed} is not allowed; seeds are integers >= 0")
     proto = _load_protocol(protocol, participants, methods_files)

@@ -25,10 +25,10 @@ import numpy as np
 from scipy.spatial.transform import Rotation
 
 from controller.wrench_estimation import external_wrench_world
-from study.log_schema import (DERIVED_STATE_FIELDS, LEGACY_STATE_FIELDS, SCHEMA_VERSION, STATE_DTYPES, STATE_FIELDS,
+from study.log.schema import (DERIVED_STATE_FIELDS, LEGACY_STATE_FIELDS, SCHEMA_VERSION, STATE_DTYPES, STATE_FIELDS,
                               TOPIC_EVENT_FIELDS, TOPIC_EVENTS, TOPIC_OUTCOME, TOPIC_PLAN, TOPIC_STATE, TOPIC_TF,
                               decoder_factories)
-from study.state_coding import decode_column
+from study.log.state_coding import decode_column
 
 MCAP_MAGIC = b"\x89MCAP0\r\n"
 TRIAL_RECORD = "bitelab.trial"

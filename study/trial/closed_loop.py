@@ -31,7 +31,7 @@ from numba.extending import intrinsic
 from bitelab_data.jit import JIT
 import controller.compiled as control_kernels
 import sim.kernels as sim_kernels
-import study.recorder as recorder
+import study.log.writer as recorder
 from controller.compiled import WAKE, control_step
 from controller.feeding_controller import NULL_SPACE_REFRESH_TICKS, FeedingController
 from controller.types import AbortCause, Phase
@@ -39,8 +39,8 @@ from sim.kernels import INDEX_LAYOUT, SIM_LAYOUT, actuate, check_welds, contact_
 from sim.mj_layout import checked_offsets, mj_step_address
 from sim.experience import AFTER_STOP_WINDOW_DELAY_S
 from sim.world import FeedingSim
-from study.recorder import STATE_COLUMNS, StateBuffer
-from study.robot_interface import SimRobot
+from study.log.writer import STATE_COLUMNS, StateBuffer
+from study.trial.robot import SimRobot
 
 
 def _drop_stale_cache(dependencies) -> None:

@@ -3,7 +3,7 @@
 `bitelab.StateColumns` (schema 3) carries `n` consecutive control ticks as one `Column` per
 field: the samples' bit patterns as integers (or a sensor's own integer counts), delta coded,
 zigzagged and byte shuffled, so that the chunk's zstd finds what is smooth in them
-(study.state_coding; docs/log-format.md). Fields,
+(study.log.state_coding; docs/log-format.md). Fields,
 widths and how each is stored are in STATE_FIELDS and STATE_CODING. `bitelab.StateBlock` is the
 older message (schemas 1 and 2: packed repeated fields, row-major), still read.
 The schemas are written into each MCAP file, so any protobuf-aware reader decodes them.
@@ -84,7 +84,7 @@ STATE_CODING: dict[str, ColumnCoding] = {
     name: ColumnCoding(1 if typ == "uint32" or name in ("ft_raw", "ft_bias", "payload_mass_kg") else 2)
     for name, typ, _, _ in STATE_FIELDS
 }
-# Not stored: recomputed on read from what is (study.log_reader), equal within float32 rounding.
+# Not stored: recomputed on read from what is (study.log.reader), equal within float32 rounding.
 DERIVED_STATE_FIELDS = ("wrench_ext_world",)
 STATE_BLOCK_TICKS = 1000  # ticks per /controller/state message (1 s at 1 kHz)
 

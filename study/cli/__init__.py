@@ -9,11 +9,11 @@ import typer
 from rich.table import Table
 
 from bitelab_data import DataFileError
-from study.cli_common import (METHODS_OPTION_HELP, check_choice, check_new_output_file, check_output_folder, console, fail,
+from study.cli.common import (METHODS_OPTION_HELP, check_choice, check_new_output_file, check_output_folder, console, fail,
                               fail_machine, load_methods_checked)
-from study.log_cli import register as register_log_commands
-from study.study_cli import study_app
-from study.tune_cli import register as register_tune_command
+from study.cli.log_commands import register as register_log_commands
+from study.cli.study_commands import study_app
+from study.cli.tune_commands import register as register_tune_command
 
 app = typer.Typer(add_completion=False, no_args_is_help=True, help=__doc__)
 app.add_typer(study_app, name="study")
@@ -47,7 +47,7 @@ def trial(
 ) -> None:
     """Run one simulated bite transfer, print its timeline and write it to an MCAP file."""
     from sim.food import load_foods
-    from study.trial import TrialSpec, run_trial
+    from study.trial.runner import TrialSpec, run_trial
 
     methods = load_methods_checked(methods_files)
     try:
@@ -71,7 +71,7 @@ def trial(
 def demo(out: Path = typer.Option(Path("runs/demo"), help="Folder for the demo's recordings.")) -> None:
     """The main job on built-in defaults: one trial per method (strawberry, seed 0)."""
     from controller.config import load_methods
-    from study.trial import TrialSpec, run_trial
+    from study.trial.runner import TrialSpec, run_trial
 
     out.mkdir(parents=True, exist_ok=True)
     summary = Table(title="bitelab demo: one strawberry per method")
@@ -127,7 +127,7 @@ def _check_paper_methods(study_dir: Path) -> None:
     """The report is the paper's: its tables and statistics are for the paper's five methods."""
     from analysis.tables import METHODS
     from bitelab_data import load_toml
-    from study.session import STUDY_FILE
+    from study.session.runner import STUDY_FILE
 
     try:
         methods = load_toml(study_dir / STUDY_FILE).get("study", {}).get("methods", [])

@@ -13,7 +13,7 @@ from typing import Optional
 
 import typer
 
-from study.cli_common import check_new_output_file, console, fail
+from study.cli.common import check_new_output_file, console, fail
 
 
 def register(app: typer.Typer) -> None:
@@ -25,8 +25,8 @@ def register(app: typer.Typer) -> None:
         out: Path = typer.Option(..., "--out", help="The self-contained copy to write (.mcap); must not exist yet."),
     ) -> None:
         """Copy a trial out of its study as one file that carries its scene and face texture inside."""
-        from study.log_reader import LogFileError, read_assets, read_trial_info
-        from study.recorder import export_trial
+        from study.log.reader import LogFileError, read_assets, read_trial_info
+        from study.log.writer import export_trial
 
         try:
             read_assets(read_trial_info(trial))  # fail on a bad file or a missing asset before creating anything
@@ -48,8 +48,8 @@ def register(app: typer.Typer) -> None:
                                                                   "opening the viewer; must not exist yet."),
     ) -> None:
         """Show a trial in rerun (scene, force and thresholds, phase, gains, cameras, events), or --save an .rrd."""
-        from study.inspect_rerun import inspect_trial
-        from study.log_reader import LogFileError, read_trial_info
+        from study.tools.inspect_rerun import inspect_trial
+        from study.log.reader import LogFileError, read_trial_info
 
         try:
             read_trial_info(trial)  # fail on a bad file before creating anything
@@ -82,8 +82,8 @@ def register(app: typer.Typer) -> None:
     ) -> None:
         """Re-simulate a trial from its file: identical, or where it first diverges (exit 1); --method: a counterfactual."""
         from bitelab_data import DataFileError
-        from study.log_reader import LogFileError, read_trial_info
-        from study.replay import replay
+        from study.log.reader import LogFileError, read_trial_info
+        from study.tools.replay import replay
 
         try:
             info = read_trial_info(trial)

@@ -29,12 +29,12 @@ from mcap_protobuf.schema import register_schema
 from scipy.spatial.transform import Rotation
 
 from sim.body_geometry import GeomShape, surface_points_body_m
-from study.log_reader import ASSETS_RECORD, asset_file_name, read_assets, read_trial_info
-from study.log_schema import (DERIVED_STATE_FIELDS, STATE_BLOCK_TICKS, STATE_CODING, STATE_DTYPES, STATE_FIELDS, TOPIC_BODIES, TOPIC_SCENE,
+from study.log.reader import ASSETS_RECORD, asset_file_name, read_assets, read_trial_info
+from study.log.schema import (DERIVED_STATE_FIELDS, STATE_BLOCK_TICKS, STATE_CODING, STATE_DTYPES, STATE_FIELDS, TOPIC_BODIES, TOPIC_SCENE,
                               TOPIC_EVENT_FIELDS, TOPIC_EVENTS, TOPIC_FACE, TOPIC_OUTCOME, TOPIC_PLAN, TOPIC_SCAN_IMAGE,
                               TOPIC_SCAN_POINTS, TOPIC_SCAN_RESULT, TOPIC_STATE, TOPIC_TF, TOPIC_WRIST_IMAGE, StateColumns)
-from study.protobuf_wire import encode_frame_transforms, encoded
-from study.state_coding import encode_column
+from study.log.protobuf_wire import encode_frame_transforms, encoded
+from study.log.state_coding import encode_column
 
 
 def _state_columns() -> dict[str, tuple[int, int]]:

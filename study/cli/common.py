@@ -45,7 +45,7 @@ def check_new_output_file(path: Path, option: str = "--out") -> Path:
         fail(f"{option} {str(path)!r}: cannot create folder {str(parent)!r} ({e.strerror})")
     if not os.access(parent, os.W_OK):
         fail(f"{option} {str(path)!r}: folder {str(parent)!r} is not writable")
-    from study.recorder import partial_path
+    from study.log.writer import partial_path
 
     probe = partial_path(path)  # proven writable before anything is simulated
     try:

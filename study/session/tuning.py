@@ -48,9 +48,9 @@ import numpy as np
 from bitelab_data import DataFileError, data_path, load_toml, require_keys
 from controller.config import ControllerParams, MethodConfig
 from sim.food import FoodSpec
-from study.protocol import STREAM_HELD_OUT, STREAM_TUNING, Protocol, load_protocol, make_plan, seed_int
-from study.questionnaire import QuestionnairePriors, VirtualParticipant, load_questionnaire_priors
-from study.session import TRIALS_DIR, inspect_trial_file, move_aside, observation, remove_stale_temporaries
+from study.session.protocol import STREAM_HELD_OUT, STREAM_TUNING, Protocol, load_protocol, make_plan, seed_int
+from study.session.questionnaire import QuestionnairePriors, VirtualParticipant, load_questionnaire_priors
+from study.session.runner import TRIALS_DIR, inspect_trial_file, move_aside, observation, remove_stale_temporaries
 
 if TYPE_CHECKING:
     import optuna
@@ -262,7 +262,7 @@ def run_slots(participant: TuningParticipant, method: MethodConfig, slots: Seque
               params: ControllerParams | None = None) -> list[TrialRun]:
     """Run `method` on the participant's `slots`, each from its initial trust, writing
     folder/PREFIX_KK_FOOD.mcap; a complete file already there for the same trial is read back."""
-    from study.trial import TrialSpec, run_trial
+    from study.trial.runner import TrialSpec, run_trial
 
     folder.mkdir(parents=True, exist_ok=True)
     recorded_method = json.loads(json.dumps(dataclasses.asdict(method)))

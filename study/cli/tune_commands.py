@@ -1,4 +1,4 @@
-"""`bitelab tune`: tune one virtual participant's force gains (study/tuning.py). Registered on the
+"""`bitelab tune`: tune one virtual participant's force gains (study/session/tuning.py). Registered on the
 main typer app by study.cli; optuna and the simulator are imported when the command runs."""
 
 from __future__ import annotations
@@ -9,7 +9,7 @@ from typing import Optional
 
 import typer
 
-from study.cli_common import check_choice, check_output_folder, console, fail, fail_machine
+from study.cli.common import check_choice, check_output_folder, console, fail, fail_machine
 
 
 def register(app: typer.Typer) -> None:
@@ -31,7 +31,7 @@ def register(app: typer.Typer) -> None:
         from bitelab_data import DataFileError
         from controller.config import load_methods
         from sim.food import load_foods
-        from study.tuning import MAX_BUDGET, TuningError, TuningParticipant, gains_of, is_tuning_folder, \
+        from study.session.tuning import MAX_BUDGET, TuningError, TuningParticipant, gains_of, is_tuning_folder, \
             load_tuning_config, tune as run_tuning
 
         for name, value in (("--participant-seed", participant_seed), ("--seed", seed)):

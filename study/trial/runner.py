@@ -23,10 +23,10 @@ from sim.person import PersonParams, update_trust
 from sim.body_geometry import geom_shapes
 from sim.face import TEXTURE_FILE, face_png_bytes
 from sim.world import FeedingSim, scene_xml
-from study.log_schema import SCHEMA_VERSION
-from study.recorder import BodyPoses, StateBuffer, write_trial_mcap
-from study.closed_loop import run_closed_loop
-from study.robot_interface import SimRobot, perception_record
+from study.log.schema import SCHEMA_VERSION
+from study.log.writer import BodyPoses, StateBuffer, write_trial_mcap
+from study.trial.closed_loop import run_closed_loop
+from study.trial.robot import SimRobot, perception_record
 
 PHASES = tuple(p.value for p in Phase)
 PHASE_INDEX = {p: i for i, p in enumerate(PHASES)}

@@ -31,8 +31,8 @@ from typing import NamedTuple
 import numpy as np
 
 from controller.types import AbortCause, Feeder, Perception
-from study.log_reader import LogFileError, TrialInfo, read_trial
-from study.log_schema import STATE_FIELDS, TOPIC_EVENT_FIELDS, TOPIC_EVENTS
+from study.log.reader import LogFileError, TrialInfo, read_trial
+from study.log.schema import STATE_FIELDS, TOPIC_EVENT_FIELDS, TOPIC_EVENTS
 
 HEAD_TRACK_ATTACHMENT = "head_track.csv"
 # Fields of the trial record that are the person's exogenous inputs (a counterfactual keeps them).
@@ -45,7 +45,7 @@ IMAGE_TOPICS = ("/camera/wrist/image", "/camera/scan/image")
 class TrialConfig(NamedTuple):
     """Everything run_trial needs, rebuilt from a trial record."""
 
-    spec: object  # study.trial.TrialSpec
+    spec: object  # study.trial.runner.TrialSpec
     method: object  # controller.config.MethodConfig
     food: object  # sim.food.FoodSpec
     person: object  # sim.person.PersonParams
@@ -156,12 +156,12 @@ def _dataclass_type(cls, field_name: str):
 
 def config_from_record(info: TrialInfo, attachments: dict[str, bytes] | None = None,
                        events: Sequence = ()) -> TrialConfig:
-    """Rebuild run_trial's inputs from a trial record and its events (study.log_reader.LogEvent:
+    """Rebuild run_trial's inputs from a trial record and its events (study.log.reader.LogEvent:
     which confirmations the proctor declined); LogFileError if the record does not fit."""
     from controller.config import ControllerParams, MethodConfig
     from sim.food import FoodSpec
     from sim.person import PersonParams
-    from study.trial import TrialSpec
+    from study.trial.runner import TrialSpec
 
     t = info.trial
     built = {}
@@ -261,7 +261,7 @@ def person_input_differences(a: TrialInfo, b: TrialInfo) -> tuple[str, ...]:
 
 def run_from_config(config: TrialConfig, out: Path, *, method=None):
     """run_trial with the recorded inputs (and optionally another MethodConfig)."""
-    from study.trial import run_trial
+    from study.trial.runner import run_trial
 
     m = method or config.method
     spec = dataclasses.replace(config.spec, method=m.name)

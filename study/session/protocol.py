@@ -14,7 +14,7 @@ are the same however many processes run the study and wherever it was resumed:
     SeedSequence(study_seed, spawn_key=(i, STREAM_JUDGEMENT, b))    its judgement noise, questionnaire b
     SeedSequence(study_seed)                                        study level: Latin-square conditions
 
-Participant i's tuning (`bitelab tune`, study/tuning.py) and its held-out check draw from streams
+Participant i's tuning (`bitelab tune`, study/session/tuning.py) and its held-out check draw from streams
 of their own, and its virtual participant perceives trial k of them as trial index
 stream * 1000 + k (a study's trials are numbered from 1, well below that):
 

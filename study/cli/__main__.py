@@ -1,0 +1,5 @@
+"""`python -m study.cli`: the `bitelab` command."""
+
+from study.cli import app
+
+app()

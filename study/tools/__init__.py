@@ -1,0 +1,1 @@
+"""Tools on logs: replay and counterfactuals, the rerun inspection."""

@@ -1,0 +1,47 @@
+"""The import layers of pyproject.toml (docs/architecture.md): kept by the code as it is, and
+broken, with the offending import named, by a deliberately added upward import."""
+
+import os
+import shutil
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+ROOT = Path(__file__).resolve().parents[1]
+LINT = shutil.which("lint-imports", path=str(Path(sys.executable).parent)) or shutil.which("lint-imports")
+
+
+def _lint(tree: Path) -> subprocess.CompletedProcess:
+    env = {**os.environ, "PYTHONPATH": str(tree)}
+    return subprocess.run([LINT, "--config", str(tree / "pyproject.toml")], cwd=tree, env=env, capture_output=True,
+                          text=True)
+
+
+@pytest.fixture
+def tree(tmp_path):
+    """A copy of the packages, as import-linter sees them (bitelab_data is the data folder)."""
+    for package in ("study", "analysis", "controller", "sim"):
+        shutil.copytree(ROOT / package, tmp_path / package, ignore=shutil.ignore_patterns("__pycache__"))
+    shutil.copytree(ROOT / "data", tmp_path / "bitelab_data", ignore=shutil.ignore_patterns("__pycache__"))
+    shutil.copy(ROOT / "pyproject.toml", tmp_path / "pyproject.toml")
+    return tmp_path
+
+
+@pytest.mark.skipif(LINT is None, reason="import-linter is not installed")
+@pytest.mark.slow
+@pytest.mark.parametrize("module, upward", [
+    ("study/log/reader.py", "import study.trial.runner"),  # the log format may not know who runs trials
+    ("sim/world.py", "import controller.config"),  # the world and the controller are independent
+    ("study/trial/robot.py", "import study.trial.closed_loop"),  # inside a room: the robot under its loop
+    ("analysis/tables.py", "import study.cli"),  # the CLI is the composition root
+])
+def test_an_upward_import_breaks_the_layers(tree, module, upward):
+    assert _lint(tree).returncode == 0
+    path = tree / module
+    path.write_text(path.read_text() + f"\n{upward}  # noqa\n")
+    result = _lint(tree)
+    assert result.returncode != 0 and "BROKEN" in result.stdout, result.stdout
+    imported = upward.split()[1]
+    assert imported in result.stdout, result.stdout
