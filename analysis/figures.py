@@ -50,7 +50,8 @@ class FigureStyle:
 Trajectory = tuple[np.ndarray, np.ndarray, np.ndarray]  # t (N,) s; planned (N, 3) m; actual (N, 3) m
 
 
-def _figure(style: FigureStyle, rows: int, cols: int, height_in: float | None = None, **kwargs):
+def figure_grid(style: FigureStyle, rows: int, cols: int, height_in: float | None = None, **kwargs):
+    """A constrained-layout Figure on the Agg canvas with rows x cols axes (always 2-D), ticks in the style's font size."""
     fig = Figure(figsize=(style.width_in, height_in or style.panel_height_in * rows), layout="constrained")
     FigureCanvasAgg(fig)
     axes = fig.subplots(rows, cols, squeeze=False, **kwargs)
@@ -121,7 +122,7 @@ def overall_rankings_figure(rankings: pd.DataFrame, scope: str = "final", catego
     summary = summary[summary["category"] == category]
     if summary.empty:
         raise ValueError(f"rankings: no {category!r} rankings with scope {scope!r}")
-    fig, axes = _figure(style, 1, 1, height_in=2.6)
+    fig, axes = figure_grid(style, 1, 1, height_in=2.6)
     ax = axes[0, 0]
     _methods_marks(ax, summary, style)
     _rank_axis(ax, style)
@@ -136,7 +137,7 @@ def property_rankings_figure(rankings: pd.DataFrame, food_classes: pd.DataFrame 
     summary = tables.property_rankings_table(rankings, food_classes).data
     classes = food_classes if food_classes is not None else tables.food_class_table()
     methods = tables.method_order(summary["method"])
-    fig, axes = _figure(style, len(CATEGORIES), len(PROPERTIES), sharey=True)
+    fig, axes = figure_grid(style, len(CATEGORIES), len(PROPERTIES), sharey=True)
     for r, category in enumerate(CATEGORIES):
         for c, prop in enumerate(PROPERTIES):
             ax = axes[r, c]
@@ -159,7 +160,7 @@ def per_food_rankings_figure(rankings: pd.DataFrame, category: str = "overall", 
     summary = tables.per_food_rankings_table(rankings, category, reference=reference).data
     foods = list(dict.fromkeys(summary["food"]))
     methods = tables.method_order(summary["method"])
-    fig, axes = _figure(style, 1, 1, height_in=2.8)
+    fig, axes = figure_grid(style, 1, 1, height_in=2.8)
     ax = axes[0, 0]
     _grouped_marks(ax, summary, "food", foods, [tables.food_label(f, reference) for f in foods], style, methods)
     _rank_axis(ax, style)
@@ -171,7 +172,7 @@ def per_food_rankings_figure(rankings: pd.DataFrame, category: str = "overall", 
 def head_movement_figure(ratings: pd.DataFrame, style: FigureStyle = FigureStyle()) -> Figure:
     """Median and IQR of the head-movement ratings per method (5: least head movement needed)."""
     summary = tables.head_movement_table(ratings).data
-    fig, axes = _figure(style, 1, 1, height_in=2.6)
+    fig, axes = figure_grid(style, 1, 1, height_in=2.6)
     ax = axes[0, 0]
     _methods_marks(ax, summary, style)
     low, high = tables.HEAD_MOVEMENT_SCALE
@@ -187,7 +188,7 @@ def success_figure(trials: pd.DataFrame, style: FigureStyle = FigureStyle()) -> 
     """Counted trials per method as stacked bars: successes, then each failure mode."""
     data = tables.success_table(trials).data
     colors = dict(style.outcome_colors)
-    fig, axes = _figure(style, 1, 1, height_in=2.4)
+    fig, axes = figure_grid(style, 1, 1, height_in=2.4)
     ax = axes[0, 0]
     y = np.arange(len(data))[::-1]
     left = np.zeros(len(data))
@@ -228,7 +229,7 @@ def trajectories_figure(trajectories: Mapping[str, Trajectory], style: FigureSty
     if not trajectories:
         raise ValueError("trajectories: need at least one method")
     checked = {m: _check_trajectory(m, tr) for m, tr in trajectories.items()}
-    fig, axes = _figure(style, 3, len(checked), height_in=style.panel_height_in * 2.2, sharex="col", sharey="row")
+    fig, axes = figure_grid(style, 3, len(checked), height_in=style.panel_height_in * 2.2, sharex="col", sharey="row")
     for c, (method, (t, planned, actual)) in enumerate(checked.items()):
         for r, axis in enumerate("xyz"):
             ax = axes[r, c]

@@ -246,6 +246,12 @@ def _grouped(frame: pd.DataFrame, grouping: MethodGrouping) -> pd.DataFrame:
     return sub.assign(group=pd.Categorical(sub["method"].map(group_of), categories=[g for g, _, _ in grouping.groups]))
 
 
+def contrast_rankings(rankings: pd.DataFrame, category: str, grouping: MethodGrouping, scope: str = "food") -> pd.DataFrame:
+    """The rankings of one category and scope that a grouping compares, with its level in column `group`
+    (a categorical in the grouping's order): what the paper's one-way ANOVA takes as observations."""
+    return _grouped(_scope(rankings, scope, (category,)), grouping)
+
+
 def _participant_means(frame: pd.DataFrame, dv: str, grouping: MethodGrouping) -> pd.DataFrame:
     """One value per participant and level: the mean of dv over their rows (foods, methods)."""
     return _grouped(frame, grouping).groupby(["participant", "group"], observed=True)[dv].mean().reset_index()
@@ -399,10 +405,9 @@ def anova_table(rankings: pd.DataFrame, scope: str = "food",
     validate_rankings(rankings)
     rows = []
     for category in CATEGORIES:
-        ranks = _scope(rankings, scope, (category,))
         for grouping in groupings:
             result = _or_nan(stats.one_way_anova, ("k", "n", "F", "df1", "df2", "p", "eta2"),
-                             _grouped(ranks, grouping), "rank", "group")
+                             contrast_rankings(rankings, category, grouping, scope), "rank", "group")
             rows.append({"category": category, "variable": grouping.name, "label": grouping.label,
                          **{k: result[k] for k in ("k", "n", "F", "df1", "df2", "p", "eta2")}})
     data = pd.DataFrame(rows)
