@@ -65,10 +65,10 @@ class PowerOptions:
         bad = [n for n in ns if isinstance(n, bool) or not isinstance(n, (int, np.integer))
                or not MIN_N <= n <= MAX_PARTICIPANTS]
         if not ns or bad:
-            raise ValueError(f"participant count(s) {bad or list(ns)} not allowed; use integers "
+            raise ValueError(f"participant count(s) n {bad or list(ns)} not allowed; use integers "
                              f"{MIN_N}..{MAX_PARTICIPANTS} (the largest study the protocol allows)")
         if len(set(ns)) != len(ns):
-            raise ValueError(f"participant counts {list(ns)} repeat a value")
+            raise ValueError(f"participant counts n {list(ns)} repeat a value")
         object.__setattr__(self, "ns", tuple(sorted(int(n) for n in ns)))
         if isinstance(self.draws, bool) or not isinstance(self.draws, (int, np.integer)) or not 1 <= self.draws <= MAX_DRAWS:
             raise ValueError(f"draws={self.draws!r} not allowed; use an integer 1..{MAX_DRAWS}")

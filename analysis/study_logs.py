@@ -30,6 +30,7 @@ class StudyLogs(NamedTuple):
     ratings: pd.DataFrame  # participant, method, head_movement
     read: list[str]  # files read, relative to the study folder
     skipped: list[tuple[str, str]]  # (file, why)
+    incomplete: list[str] = []  # participants whose session is not complete (status, or no status record)
 
 
 def _read_json_topics(path: Path, topics: set[str]) -> tuple[dict, dict[str, list]]:
@@ -49,7 +50,7 @@ def read_study(root: Path, verify: bool = False) -> StudyLogs:
     root = Path(root)
     if not root.is_dir():
         raise FileNotFoundError(f"study folder {str(root)!r} does not exist")
-    trials, rankings, ratings, read, skipped = [], [], [], [], []
+    trials, rankings, ratings, read, skipped, incomplete = [], [], [], [], [], []
     foods: dict[str, dict] = {}
     listed: set[Path] = set()
     sessions = []  # (rel, pid, messages or None, why)
@@ -75,6 +76,8 @@ def read_study(root: Path, verify: bool = False) -> StudyLogs:
             skipped.append((rel, why))
             continue
         read.append(rel)
+        if not (msgs["/session/status"] and msgs["/session/status"][-1].get("complete")):
+            incomplete.append(pid)
         for rec in msgs["/session/trials"]:
             trial_path = next(in_order)[2]  # (planned walks the same sessions and records in this order)
             listed.add(trial_path.resolve())
@@ -99,7 +102,8 @@ def read_study(root: Path, verify: bool = False) -> StudyLogs:
     return StudyLogs(pd.DataFrame(trials), pd.DataFrame([{"food": f, **p} for f, p in sorted(foods.items())],
                                                         columns=["food", *FOOD_PROPERTIES]),
                      pd.DataFrame(rankings, columns=["participant", "food", "scope", "category", "method", "rank"]),
-                     pd.DataFrame(ratings, columns=["participant", "method", "head_movement"]), read, skipped)
+                     pd.DataFrame(ratings, columns=["participant", "method", "head_movement"]), read, skipped,
+                     incomplete)
 
 
 def _trial_path(session: Path, rec: dict) -> Path:

@@ -105,16 +105,83 @@ def analyze(
         return
     from analysis.report import write_report
 
-    study_dir = Path(target)
-    if not study_dir.is_dir():
-        fail(f"study folder {target!r} does not exist; give a folder written by `bitelab study run`, or 'wrist'")
-    if not any(study_dir.glob("*/session.mcap")):
-        fail(f"{target!r} is not a study folder: it holds no participant session (P01/session.mcap, ...); "
-              "give a folder written by `bitelab study run`, or 'wrist'")
+    study_dir = _check_study_folder(target, ", or 'wrist'")
     report = write_report(study_dir, check_output_folder(out), verify=verify)
     for name, why in report.logs.skipped:
         console.print(f"[yellow]warning:[/] left out {name}: {why}")
     console.print(f"read {len(report.logs.read)} files in {report.seconds:.1f} s; report: {report.path}")
+
+
+def _check_study_folder(target: str, alternative: str = "") -> Path:
+    study_dir = Path(target)
+    if not study_dir.is_dir():
+        fail(f"study folder {target!r} does not exist; give a folder written by `bitelab study run`{alternative}")
+    if not any(study_dir.glob("*/session.mcap")):
+        fail(f"{target!r} is not a study folder: it holds no participant session (P01/session.mcap, ...); "
+             f"give a folder written by `bitelab study run`{alternative}")
+    return study_dir
+
+
+def _split(value: str, option: str) -> list[str]:
+    items = [v.strip() for v in value.split(",")]
+    if not all(items):
+        fail(f"{option} {value!r} has an empty item; give comma-separated values")
+    return items
+
+
+@app.command("power")
+def power_command(
+    study_dir: str = typer.Argument(..., help="A finished study folder (`bitelab study run`): its participants are the population."),
+    out: Path = typer.Option(..., help="Folder for power.csv, power_n.csv, power_curves.png/.pdf and power.md."),
+    n: str = typer.Option("4,6,8,11,16,24,32", "--n", help="Participant counts to simulate, comma-separated integers."),
+    draws: int = typer.Option(2000, help="Samples of n participants (with replacement) per count."),
+    alpha: float = typer.Option(0.05, help="Significance level: a sample counts when p <= alpha."),
+    tests: str = typer.Option("anova,friedman,rm_anova", help="Tests, comma-separated: anova (the paper's one-way "
+                              "ANOVA on ranks), friedman, rm_anova (Greenhouse-Geisser)."),
+    contrasts: str = typer.Option("reactivity,transfer_style", help="Contrasts, comma-separated: reactivity (Less vs "
+                                  "More Reactive vs Ours), transfer_style (in-mouth vs Fixed Pose)."),
+    seed: int = typer.Option(0, help="Seed of the resampling (>= 0)."),
+) -> None:
+    """Simulation-based power: how many participants the study's tests need, resampling its participants."""
+    from analysis.power import CONTRASTS, TESTS, PowerOptions, study_power, write_power_report
+    from analysis.study_logs import read_study
+
+    counts = []
+    for item in _split(n, "--n"):
+        try:
+            counts.append(int(item))
+        except ValueError:
+            fail(f"--n {item!r} is not an integer; give participant counts like 4,6,8,11")
+    chosen_tests = tuple(check_choice(t, list(TESTS), "--tests") for t in _split(tests, "--tests"))
+    chosen = [CONTRASTS[check_choice(c, list(CONTRASTS), "--contrasts")] for c in _split(contrasts, "--contrasts")]
+    try:
+        options = PowerOptions(ns=tuple(counts), draws=draws, alpha=alpha, tests=chosen_tests, seed=seed)
+    except ValueError as e:
+        fail(str(e))
+    folder = _check_study_folder(study_dir)
+    logs = read_study(folder)
+    if logs.incomplete:
+        fail(f"study {study_dir!r} is not finished: participant(s) {', '.join(logs.incomplete)} have not completed "
+             f"their sessions; finish it with `bitelab study resume {study_dir}` first")
+    for name, why in logs.skipped[:5]:
+        console.print(f"[yellow]warning:[/] left out {name}: {why}")
+    if len(logs.skipped) > 5:
+        console.print(f"[yellow]warning:[/] ... and {len(logs.skipped) - 5} more files left out (`bitelab analyze` "
+                      f"names them); the rankings come from the sessions")
+    rankings = logs.rankings[logs.rankings["scope"] == "food"]
+    if rankings["participant"].nunique() < 2:
+        fail(f"study {study_dir!r} has per-food rankings from {rankings['participant'].nunique()} participant(s); "
+             f"resampling needs at least 2")
+    out = check_output_folder(out)
+    try:
+        curve = study_power(logs.rankings, options, contrasts=chosen)
+    except ValueError as e:  # a contrast's methods are not in this study's protocol
+        fail(f"study {study_dir!r}: {e}")
+    report = write_power_report(curve, out, options, folder.name)
+    for sentence in report.sentences:
+        console.print(sentence, markup=False, highlight=False)
+    console.print(f"power report: {report.paths['md']} (curves {report.paths['csv']}, figure {report.paths['png']})",
+                  markup=False, highlight=False)
 
 
 def main() -> None:  # pragma: no cover

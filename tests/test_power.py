@@ -4,6 +4,8 @@ from statsmodels, and alpha when there is no effect, within the Monte-Carlo inte
 
 from __future__ import annotations
 
+import re
+
 import numpy as np
 import pandas as pd
 import pytest
@@ -149,6 +151,16 @@ def test_no_effect_gives_power_alpha(alpha):
     assert corrected["power"].iloc[0] < corrected["power"].iloc[-1]  # ... less so as n grows
 
 
+def test_the_papers_anova_on_ranks_rejects_too_often_without_an_effect():
+    """Participants who keep their own preferences across foods, no method better on average: the
+    within-subject tests stay near alpha, the one-way ANOVA on every ranking does not (pseudo-replication)."""
+    rankings = synthetic_rankings(participants=1000, seed=2, effect=(0.0,) * 5)
+    curve = power.study_power(rankings, power.PowerOptions(ns=(11,), draws=2000), categories=("comfort",),
+                              contrasts=(tables.REACTIVITY,)).set_index("test")
+    assert curve.loc["anova", "ci_low"] > 3 * 0.05
+    assert curve.loc["friedman", "ci_high"] < 0.08 and curve.loc["rm_anova", "ci_high"] < 0.08
+
+
 def test_friedman_power_equals_sampling_from_the_model_itself():
     """No closed form: the resampled power against fresh draws from the generating model (scipy's test)."""
     rng = np.random.default_rng(8)
@@ -211,3 +223,78 @@ def test_a_population_needs_two_complete_subjects():
     frame = long_frame([[1.0, 2.0], [2.0, np.nan]], ("a", "b"))
     with pytest.raises(ValueError, match="at least 2 subjects"):
         power.population(frame, "y", "level", "subject")
+
+
+# ----------------------------------------------------------------------------- bitelab power
+def fake_study(root, participants: int, finished: bool = True, seed: int = 0):
+    """A study folder whose sessions hold the paper's plan and rankings (Ours preferred) but no trial files:
+    what `bitelab power` reads, without simulating a trial."""
+    from study.protocol import PlannedTrial, load_protocol
+    from study.session import answer_record, create_study, trial_record, write_session_mcap
+
+    study = create_study(root, load_protocol().with_participants(participants), seed)
+    rng = np.random.default_rng(seed)
+    preference = {"ours": -1.0, "less_reactive": -0.3, "human_oracle": 0.0, "more_reactive": 0.3, "fixed_pose": 1.0}
+    for p in study.plan.participants:
+        steps = p.steps if finished or p.index > 0 else p.steps[:4]
+        records, t = [], 0.0
+        for step in steps:
+            if isinstance(step, PlannedTrial):
+                records.append(trial_record(p, step, outcome="success", cause="", duration_s=1.0, experience={},
+                                            session_t_s=t))
+                t += 1.0
+                continue
+            for q in step.questions:
+                if q.kind == "ranking":
+                    score = {lab: preference[p.method_of[lab]] + rng.normal() for lab in p.sorted_labels}
+                    value = {lab: i + 1 for i, lab in enumerate(sorted(score, key=score.get))}
+                else:
+                    value = int(rng.integers(1, 6))
+                records.append(answer_record(p, q, value, t))
+        write_session_mcap(root / p.participant / "session.mcap", study, p, records, None)
+    return root
+
+
+@pytest.fixture(scope="module")
+def finished_study(tmp_path_factory):
+    return fake_study(tmp_path_factory.mktemp("power") / "study", 6)
+
+
+def run_power(*args):
+    from typer.testing import CliRunner
+
+    from study.cli import app
+
+    return CliRunner().invoke(app, ["power", *map(str, args)], env={"COLUMNS": "300"})
+
+
+def test_bitelab_power_writes_the_report(finished_study, tmp_path):
+    out = tmp_path / "power"
+    result = run_power(finished_study, "--n", "4,8", "--draws", "200", "--out", out)
+    assert result.exit_code == 0, result.output
+    assert "Reactivity (Less Reactive vs More Reactive vs Ours) on comfort: 80% power with" in result.output
+    curve = pd.read_csv(out / "power.csv")
+    assert set(curve["n"]) == {4, 8} and set(curve["population"]) == {6} and (curve["draws"] == 200).all()
+    assert {"power_n.csv", "power_curves.png", "power_curves.pdf", "power.md"} <= {p.name for p in out.iterdir()}
+
+
+@pytest.mark.parametrize("args, named", [
+    (("--n", "4,x"), "'x' is not an integer"), (("--n", "4,10000"), "10000"), (("--n", "1"), r"\[1\]"),
+    (("--tests", "anova,t_test"), "'t_test' is not known"), (("--contrasts", "speed"), "'speed' is not known"),
+    (("--draws", "0"), "draws=0"), (("--alpha", "1.5"), "alpha=1.5"), (("--n", "4,,8"), "empty item"),
+])
+def test_bitelab_power_bad_input_exits_2_naming_the_value(finished_study, tmp_path, args, named):
+    result = run_power(finished_study, "--out", tmp_path / "out", *args)
+    assert result.exit_code == 2, result.output
+    assert re.search(named, " ".join(result.output.split())), result.output
+    assert not (tmp_path / "out").exists()
+
+
+def test_bitelab_power_refuses_an_empty_or_unfinished_study(tmp_path):
+    (tmp_path / "empty").mkdir()
+    result = run_power(tmp_path / "empty", "--out", tmp_path / "out")
+    assert result.exit_code == 2 and "holds no participant session" in result.output
+    unfinished = fake_study(tmp_path / "unfinished", 3, finished=False)
+    result = run_power(unfinished, "--out", tmp_path / "out")
+    assert result.exit_code == 2 and "P01" in result.output and "study resume" in result.output, result.output
+    assert not (tmp_path / "out").exists()
