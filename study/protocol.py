@@ -7,12 +7,17 @@ Every random draw comes from the study seed through numpy's SeedSequence, keyed 
 are the same however many processes run the study and wherever it was resumed:
 
     SeedSequence(study_seed, spawn_key=(i, STREAM_PLAN))            foods, labels, orders, extras
-    SeedSequence(study_seed, spawn_key=(i, STREAM_PERSON))          the simulated person (PersonParams)
+    SeedSequence(population, spawn_key=(i, STREAM_PERSON))          the simulated person (PersonParams)
     SeedSequence(study_seed, spawn_key=(i, STREAM_TRIAL, k))        trial k's seed (TrialSpec.seed)
-    SeedSequence(study_seed, spawn_key=(i, STREAM_TRAITS))          the virtual participant's weights
+    SeedSequence(population, spawn_key=(i, STREAM_TRAITS))          the virtual participant's weights
     SeedSequence(study_seed, spawn_key=(i, STREAM_PERCEPT, k))      its perceptual noise on trial k
     SeedSequence(study_seed, spawn_key=(i, STREAM_JUDGEMENT, b))    its judgement noise, questionnaire b
     SeedSequence(study_seed)                                        study level: Latin-square conditions
+
+`population` is the protocol's `population_seed` when it sets one, else the study seed: two studies
+with the same population seed feed the same people (participant i is the same person, with the same
+questionnaire weights, in both), with their own plans, trial seeds and noise; without it each
+study draws its own people.
 
 Structure of one participant's session: for each of its foods, `repetitions` passes through all
 methods (each pass a fresh random order, or the participant's Latin-square row), then the food's
@@ -25,6 +30,7 @@ from __future__ import annotations
 
 import dataclasses
 import re
+from collections import Counter
 from collections.abc import Sequence
 from dataclasses import dataclass
 from enum import StrEnum
@@ -47,7 +53,7 @@ class Category(StrEnum):
 CATEGORIES = tuple(c.value for c in Category)
 HEAD_MOVEMENT = "head_movement"
 HEAD_MOVEMENT_SCALE = (1, 5)  # 1: had to move the head more ... 5: less (the paper's appendix)
-MAX_PARTICIPANTS = 999
+MAX_PARTICIPANTS = 9999
 MAX_REPETITIONS = 10
 MAX_EXTRA_TRIALS = 10
 LABELS = "ABCDEFGHJKLMNPQRSTUVWXYZ"  # anonymous condition labels (no I, O: they read as 1, 0)
@@ -80,9 +86,12 @@ class Protocol:
     food_categories: tuple[str, ...] = CATEGORIES
     final_categories: tuple[str, ...] = ("overall",)
     head_movement: bool = True
+    population_seed: int | None = None  # who the participants are (see the module doc); None: the study seed
 
     def __post_init__(self) -> None:
         _int_in(self.participants, "participants", 1, MAX_PARTICIPANTS)
+        if self.population_seed is not None:
+            _int_in(self.population_seed, "population_seed", 0, 2**63 - 1)
         _int_in(self.repetitions, "repetitions", 1, MAX_REPETITIONS)
         _int_in(self.extra_trials_per_method, "extra_trials_per_method", 0, MAX_EXTRA_TRIALS)
         for name in ("methods", "foods"):
@@ -115,10 +124,11 @@ class Protocol:
 
     def to_tables(self) -> dict[str, dict[str, Any]]:
         """The protocol as the [study] and [questionnaire] tables of a study.toml."""
+        population = {} if self.population_seed is None else {"population_seed": self.population_seed}
         return {
             "study": {"participants": self.participants, "foods_per_participant": self.foods_per_participant,
                       "repetitions": self.repetitions, "extra_trials_per_method": self.extra_trials_per_method,
-                      "methods": list(self.methods), "foods": list(self.foods), "order": self.order},
+                      "methods": list(self.methods), "foods": list(self.foods), "order": self.order, **population},
             "questionnaire": {"food_categories": list(self.food_categories),
                               "final_categories": list(self.final_categories),
                               "head_movement": self.head_movement},
@@ -149,7 +159,8 @@ def protocol_from_tables(tables: dict[str, Any], *, methods_available: Sequence[
     if not isinstance(questionnaire, dict):
         raise ProtocolError(f"{where}: [questionnaire] must be a table with {list(_QUESTIONNAIRE_KEYS)}")
     try:
-        require_keys(study, _STUDY_KEYS, f"{where}: [study]")
+        study = {"population_seed": None, **study}  # optional: absent, the study seed draws the participants
+        require_keys(study, (*_STUDY_KEYS, "population_seed"), f"{where}: [study]")
         q = {"food_categories": list(CATEGORIES), "final_categories": ["overall"], "head_movement": True,
              **questionnaire}
         require_keys(q, _QUESTIONNAIRE_KEYS, f"{where}: [questionnaire]")
@@ -162,7 +173,7 @@ def protocol_from_tables(tables: dict[str, Any], *, methods_available: Sequence[
             methods=_names(study["methods"], "methods", methods_available),
             foods=_names(study["foods"], "foods", foods_available), order=study["order"],
             food_categories=tuple(q["food_categories"]), final_categories=tuple(q["final_categories"]),
-            head_movement=q["head_movement"])
+            head_movement=q["head_movement"], population_seed=study["population_seed"])
     except DataFileError as e:
         msg = str(e)
         raise ProtocolError(msg if msg.startswith(where) else f"{where}: {msg}") from None
@@ -204,8 +215,8 @@ def check_participant_ids(ids: Sequence[str], n: int) -> tuple[str, ...]:
         check_participant_id(pid)
     if len(ids) != n:
         raise ProtocolError(f"{len(ids)} participant ids {list(ids)} given for {n} participants; give exactly {n}")
-    folded = [p.lower() for p in ids]
-    dup = sorted({p for p in ids if folded.count(p.lower()) > 1})
+    folded = Counter(p.lower() for p in ids)
+    dup = sorted({p for p in ids if folded[p.lower()] > 1})
     if dup:
         raise ProtocolError(f"participant ids {dup} are not distinct (ids are compared ignoring case)")
     return ids
@@ -286,6 +297,7 @@ class ParticipantPlan:
     labels: tuple[tuple[str, str], ...]  # (method, label) in the protocol's method order
     latin_row: int | None
     steps: tuple[Step, ...]
+    population_seed: int | None = None  # the protocol's; None: the person and traits come from the study seed
 
     @property
     def trials(self) -> tuple[PlannedTrial, ...]:
@@ -311,9 +323,10 @@ class ParticipantPlan:
             else:
                 steps.append({"step": "questionnaire", "key": s.key, "index": s.index, "scope": s.scope,
                               "food": s.food, "questions": [dataclasses.asdict(q) for q in s.questions]})
+        population = {} if self.population_seed is None else {"population_seed": self.population_seed}
         return {"participant": self.participant, "index": self.index, "person_seed": self.person_seed,
                 "foods": list(self.foods), "labels": {m: lab for m, lab in self.labels},
-                "latin_row": self.latin_row, "steps": steps}
+                "latin_row": self.latin_row, "steps": steps, **population}
 
 
 @dataclass(frozen=True)
@@ -321,11 +334,15 @@ class StudyPlan:
     protocol: Protocol
     seed: int
     participants: tuple[ParticipantPlan, ...]
+    _by_id: dict[str, ParticipantPlan] = dataclasses.field(init=False, repr=False, compare=False)
+
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "_by_id", {p.participant: p for p in self.participants})
 
     def participant(self, pid: str) -> ParticipantPlan:
-        for p in self.participants:
-            if p.participant == pid:
-                return p
+        found = self._by_id.get(pid)
+        if found is not None:
+            return found
         raise ProtocolError(f"participant {pid!r} is not in this study; its participants: "
                             f"{[p.participant for p in self.participants]}")
 
@@ -353,15 +370,15 @@ def make_plan(protocol: Protocol, seed: int, participant_ids: Sequence[str] | No
         raise ProtocolError(f"seed={seed!r} is not allowed; seeds are integers >= 0")
     ids = check_participant_ids(participant_ids or default_participant_ids(protocol.participants),
                                 protocol.participants)
+    return StudyPlan(protocol, seed, tuple(participant_plan(protocol, seed, i, pid) for i, pid in enumerate(ids)))
+
+
+def participant_plan(protocol: Protocol, seed: int, i: int, pid: str) -> ParticipantPlan:
+    """Participant i's plan alone (what make_plan gives it), without the others'."""
     methods = protocol.methods
     square = balanced_latin_square(len(methods)) if protocol.order == "latin_square" else ()
     # Which method is condition 0..n-1 of the square: drawn once for the study.
     conditions = [methods[j] for j in np.random.default_rng(seed_sequence(seed)).permutation(len(methods))]
-    return StudyPlan(protocol, seed, tuple(_participant_plan(protocol, seed, i, pid, square, conditions)
-                                           for i, pid in enumerate(ids)))
-
-
-def _participant_plan(protocol: Protocol, seed: int, i: int, pid: str, square, conditions) -> ParticipantPlan:
     rng = np.random.default_rng(seed_sequence(seed, i, STREAM_PLAN))
     methods = protocol.methods
     foods = tuple(str(protocol.foods[j]) for j in rng.choice(len(protocol.foods), protocol.foods_per_participant,
@@ -371,9 +388,13 @@ def _participant_plan(protocol: Protocol, seed: int, i: int, pid: str, square, c
     latin_row = i % len(square) if square else None
     steps: list[Step] = []
 
+    n_trials = 0
+
     def add_trial(method: str, food: str, repetition: int, extra: bool) -> None:
-        k = len([s for s in steps if isinstance(s, PlannedTrial)]) + 1
-        steps.append(PlannedTrial(k, method, label[method], food, repetition, extra, seed_int(seed, i, STREAM_TRIAL, k)))
+        nonlocal n_trials
+        n_trials += 1
+        steps.append(PlannedTrial(n_trials, method, label[method], food, repetition, extra,
+                                  seed_int(seed, i, STREAM_TRIAL, n_trials)))
 
     n_questionnaires = 0
     for food in foods:
@@ -397,5 +418,6 @@ def _participant_plan(protocol: Protocol, seed: int, i: int, pid: str, square, c
                   for lab in sorted(label.values())]
     if final:
         steps.append(Questionnaire("final", n_questionnaires, "final", None, tuple(final)))
-    return ParticipantPlan(pid, i, seed_int(seed, i, STREAM_PERSON), foods,
-                           tuple((m, label[m]) for m in methods), latin_row, tuple(steps))
+    population = seed if protocol.population_seed is None else protocol.population_seed
+    return ParticipantPlan(pid, i, seed_int(population, i, STREAM_PERSON), foods,
+                           tuple((m, label[m]) for m in methods), latin_row, tuple(steps), protocol.population_seed)

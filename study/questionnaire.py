@@ -147,10 +147,13 @@ def success_of(obs: Observation) -> float:
 class VirtualParticipant:
     """Answers questionnaires from perceived experience, with its own weights and noise."""
 
-    def __init__(self, study_seed: int, participant_index: int, priors: QuestionnairePriors | None = None):
+    def __init__(self, study_seed: int, participant_index: int, priors: QuestionnairePriors | None = None,
+                 traits_seed: int | None = None):
+        """traits_seed: the population seed the participant's weights come from (None: the study seed)."""
         self.priors = priors or load_questionnaire_priors()
         self._seed, self._index = study_seed, participant_index
-        self.traits = Traits.draw(np.random.default_rng(seed_sequence(study_seed, participant_index, STREAM_TRAITS)),
+        population = study_seed if traits_seed is None else traits_seed
+        self.traits = Traits.draw(np.random.default_rng(seed_sequence(population, participant_index, STREAM_TRAITS)),
                                   self.priors)
         self._percepts: dict[int, dict[str, float]] = {}
 

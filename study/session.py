@@ -43,6 +43,7 @@ so the same seed gives the same bytes):
 from __future__ import annotations
 
 import dataclasses
+import functools
 import hashlib
 import json
 import math
@@ -60,7 +61,7 @@ import tomli_w
 
 from bitelab_data import DataFileError, data_path, load_toml
 from study.protocol import (HEAD_MOVEMENT_SCALE, PlannedTrial, Protocol, ProtocolError, Question, Questionnaire, StudyPlan,
-                            ParticipantPlan, check_participant_id, check_participant_ids, make_plan,
+                            ParticipantPlan, check_participant_id, check_participant_ids, make_plan, participant_plan,
                             protocol_from_tables)
 from study.questionnaire import Observation
 
@@ -114,16 +115,33 @@ class Study:
     software_version: str
     data_sha256: dict[str, str]
     warnings: tuple[str, ...] = ()
-    plan: StudyPlan = field(init=False, repr=False, compare=False)
+    _index: dict[str, int] = field(init=False, repr=False, compare=False)
+    _plans: dict[str, ParticipantPlan] = field(init=False, repr=False, compare=False)
 
     def __post_init__(self) -> None:
-        object.__setattr__(self, "plan", make_plan(self.protocol, self.seed, self.participant_ids))
+        object.__setattr__(self, "_index", {pid: i for i, pid in enumerate(self.participant_ids)})
+        object.__setattr__(self, "_plans", {})
+
+    @functools.cached_property
+    def plan(self) -> StudyPlan:
+        """The whole study's plan (every participant's; participant_plan gives one without the others)."""
+        return make_plan(self.protocol, self.seed, self.participant_ids)
+
+    def participant_plan(self, pid: str) -> ParticipantPlan:
+        """One participant's plan, made once: what the whole plan holds for it."""
+        if pid not in self._plans:
+            self._plans[pid] = participant_plan(self.protocol, self.seed, self._index_of(pid), pid)
+        return self._plans[pid]
+
+    def _index_of(self, pid: str) -> int:
+        check_participant_id(pid)
+        if pid not in self._index:
+            shown = list(self.participant_ids[:20]) + (["..."] if len(self.participant_ids) > 20 else [])
+            raise StudyError(f"participant {pid!r} is not in the study at {self.root}; its participants: {shown}")
+        return self._index[pid]
 
     def participant_dir(self, pid: str) -> Path:
-        check_participant_id(pid)
-        if pid not in self.participant_ids:
-            raise StudyError(f"participant {pid!r} is not in the study at {self.root}; its participants: "
-                             f"{list(self.participant_ids)}")
+        self._index_of(pid)
         return self.root / pid
 
 
@@ -438,109 +456,200 @@ def _stale_temporaries(pdir: Path) -> None:
                 tmp.unlink()
 
 
-def run_participant(study: Study, pid: str, *, confirm: ConfirmFn = confirm_all,
-                    participant: Participant | None = None, on_event: EventFn | None = None) -> ParticipantSummary:
-    """Run (or continue) one participant's session to the end of its plan."""
+def trial_spec(pplan: ParticipantPlan, pt: PlannedTrial):
+    from study.trial import TrialSpec
+
+    return TrialSpec(pt.method, pt.food, pt.seed, participant_seed=pplan.person_seed)
+
+
+def _trial_files(pdir: Path, pplan: ParticipantPlan, records: Sequence[dict]) -> dict[int, dict]:
+    """{trial index: metadata} of the planned trials whose file is sound; damaged files are moved aside.
+    StudyError when a file holds another trial, or an outcome its journal line contradicts."""
+    recorded = {r["trial_index"]: r for r in records if r["kind"] == "trial"}
+    on_disk = {}
+    for pt in pplan.trials:
+        path = pdir / TRIALS_DIR / pt.file_name
+        status, meta = inspect_trial_file(path)
+        spec = dataclasses.asdict(trial_spec(pplan, pt))
+        if status == "valid" and meta["spec"] != spec:
+            raise StudyError(f"{path} holds trial {meta['spec']} but the plan has {spec} there; move the file out of "
+                             f"the study folder")
+        if status == "corrupt":
+            move_aside(path)
+        record = recorded.get(pt.index)
+        if status == "valid" and record is not None and meta["outcome"].get("outcome") != record["outcome"]:
+            raise StudyError(f"{path} records outcome {meta['outcome'].get('outcome')!r} but the journal says "
+                             f"{record['outcome']!r}; one of them does not belong to this study")
+        if status == "valid":
+            on_disk[pt.index] = meta
+    return on_disk
+
+
+@dataclass(frozen=True)
+class TrialDone:
+    """A trial's record and, when the trial ran where the study folder is not, its file's bytes."""
+
+    record: dict
+    new: bool  # not in the journal yet
+    ran: bool  # simulated in this run (else adopted from a file the journal missed, or recorded before)
+    data: bytes | None = None
+
+
+@dataclass(frozen=True)
+class AnswersDone:
+    key: str  # the questionnaire
+    records: tuple[dict, ...]
+
+
+def participant_steps(seed: int, pplan: ParticipantPlan, records: Sequence[dict], on_disk: dict[int, dict], *,
+                      participant: Participant, confirm: ConfirmFn = confirm_all,
+                      trial_path: Callable[[PlannedTrial], Path | None] = lambda pt: None):
+    """One participant's session from where its journal `records` end, touching no study file: yields a
+    TrialDone per trial (run, or adopted from `on_disk`, the sound files' metadata) and an AnswersDone
+    per questionnaire with answers to give. A trial runs into `trial_path(pt)`, or, for None, into a
+    temporary file whose bytes the TrialDone carries. Trust and the session clock carry over from the
+    records, so a continued session is the one a straight run would have had."""
     from controller.config import load_controller_params, load_methods
     from sim.food import load_foods
-    from study.questionnaire import VirtualParticipant
-    from study.trial import TrialSpec, run_trial
+    from study.trial import run_trial
 
-    pdir = study.participant_dir(pid)
-    pplan = study.plan.participant(pid)
-    (pdir / TRIALS_DIR).mkdir(parents=True, exist_ok=True)
-    _stale_temporaries(pdir)
-    journal = Journal(pdir / JOURNAL_FILE)
-    _check_journal(journal, pplan)
-    if participant is None:
-        participant = VirtualParticipant(study.seed, pplan.index)
-    traits = participant.traits.to_dict() if hasattr(participant, "traits") else None
     methods, foods, params = load_methods(), load_foods(), load_controller_params()
-    recorded = {r["trial_index"]: r for r in journal.records if r["kind"] == "trial"}
-    answered = {r["question"]: r for r in journal.records if r["kind"] == "answer"}
+    recorded = {r["trial_index"]: r for r in records if r["kind"] == "trial"}
+    answered = {r["question"]: r for r in records if r["kind"] == "answer"}
     labels = pplan.sorted_labels
     observations: list[Observation] = []
     clock = 0.0
     trust: float | None = None  # the person's trust in the feeder, carried from trial to trial (None: initial)
-    n_run = 0
     n_trials = len(pplan.trials)
-    emit = on_event or (lambda event: None)
+    for step in pplan.steps:
+        if not isinstance(step, PlannedTrial):
+            pending = [q for q in step.questions if q.key not in answered]
+            if pending:
+                given = tuple(answer_record(pplan, q, value, clock) for q, value in
+                              participant.answer(step, observations, labels, answered=tuple(answered)))
+                answered.update((r["question"], r) for r in given)
+                yield AnswersDone(step.key, given)
+            continue
+        pt, record, data = step, recorded.get(step.index), None
+        meta = on_disk.get(pt.index)
+        ran = new = False
+        if meta is not None and record is None:  # killed between the file's rename and the journal line
+            o = meta["outcome"]
+            before = (o.get("experience") or {}).get("trust_before")
+            if trust is not None and before is not None and before != trust:
+                raise StudyError(f"{pplan.participant}/{TRIALS_DIR}/{pt.file_name} began with trust {before} but the "
+                                 f"session's previous trial left {trust}; the file does not continue this session")
+            record = trial_record(pplan, pt, outcome=o["outcome"], cause=o["cause"], duration_s=o["duration_s"],
+                                  experience=o.get("experience") or {}, session_t_s=clock)
+            new = True
+        elif meta is None:
+            participant.before_trial(pt.label, pt.food, pt.index, n_trials, pt.extra)
+            result, data = _run_into(run_trial, trial_spec(pplan, pt), trial_path(pt), pt.file_name,
+                                     confirm=lambda stage, _pt=pt: confirm(stage, _pt), methods=methods,
+                                     foods=foods, params=params, trust=trust)
+            ran = True
+            fresh = trial_record(pplan, pt, outcome=result.outcome.outcome, cause=result.outcome.cause,
+                                 duration_s=result.duration_s, experience=dict(getattr(result, "experience", None) or {}),
+                                 session_t_s=clock)
+            if record is None:
+                record, new = fresh, True
+            elif fresh != record:
+                raise StudyError(f"{pplan.participant}/{TRIALS_DIR}/{pt.file_name}: re-running trial {pt.index} gave "
+                                 f"{fresh['outcome']!r}, the journal says {record['outcome']!r}; the software or data "
+                                 f"changed since it ran")
+        clock = record["session_t_s"] + record["duration_s"]
+        if record["experience"].get("trust_after") is not None:
+            trust = record["experience"]["trust_after"]
+        obs = observation(record)
+        observations.append(obs)
+        if ran:
+            participant.watch(obs, pt.index, n_trials)
+        yield TrialDone(record, new, ran, data)
 
-    def save() -> dict:
-        return write_session_mcap(pdir / SESSION_FILE, study, pplan, journal.records, traits)
 
+def _run_into(run_trial, spec, path: Path | None, name: str, **kwargs) -> tuple[Any, bytes | None]:
+    """Run a trial into `path`; without one, into a temporary folder, and return the file's bytes too."""
+    if path is not None:
+        return run_trial(spec, path, **kwargs), None
+    import tempfile
+
+    with tempfile.TemporaryDirectory(prefix="bitelab-trial-") as tmp:
+        result = run_trial(spec, Path(tmp) / name, **kwargs)
+        return result, (Path(tmp) / name).read_bytes()
+
+
+class SessionWriter:
+    """The only writer of a participant's folder: trial files (atomically, from bytes a worker sent),
+    journal lines and the session file, in the order the participant's steps finish."""
+
+    def __init__(self, study: Study, pid: str, traits: dict | None, on_event: EventFn | None = None):
+        self.study, self.pid, self.traits = study, pid, traits
+        self.pdir = study.participant_dir(pid)
+        self.pplan = study.participant_plan(pid)
+        (self.pdir / TRIALS_DIR).mkdir(parents=True, exist_ok=True)
+        _stale_temporaries(self.pdir)
+        self.journal = Journal(self.pdir / JOURNAL_FILE)
+        _check_journal(self.journal, self.pplan)
+        self.emit = on_event or (lambda event: None)
+        self.trials_run = 0
+
+    def files(self) -> dict[int, dict]:
+        """The sound trial files' metadata (damaged ones moved aside): what participant_steps takes as on_disk."""
+        return _trial_files(self.pdir, self.pplan, self.journal.records)
+
+    def save(self) -> dict:
+        return write_session_mcap(self.pdir / SESSION_FILE, self.study, self.pplan, self.journal.records, self.traits)
+
+    def accept(self, step: TrialDone | AnswersDone) -> None:
+        if isinstance(step, AnswersDone):
+            for record in step.records:
+                self.journal.append(record)
+            self.save()
+            self.emit({"event": "questionnaire", "participant": self.pid, "key": step.key})
+            return
+        if not (step.new or step.ran):  # recorded before, its file sound: nothing to write
+            return
+        path = self.pdir / step.record["file"]
+        if step.data is not None:
+            _write_atomic(path, step.data)
+        if step.new:
+            self.journal.append(step.record)
+        self.trials_run += step.ran
+        self.save()
+        self.emit({"event": "trial", "participant": self.pid, "trial_index": step.record["trial_index"],
+                       "trials_planned": len(self.pplan.trials), "outcome": step.record["outcome"], "ran": step.ran,
+                       "path": str(path)})
+
+    def summary(self, status: dict) -> ParticipantSummary:
+        done = sum(1 for r in self.journal.records if r["kind"] == "trial")
+        self.emit({"event": "participant", "participant": self.pid, "complete": status["complete"]})
+        return ParticipantSummary(self.pid, done, len(self.pplan.trials), self.trials_run, status["complete"])
+
+
+def virtual_participant(seed: int, pplan: ParticipantPlan):
+    """The simulated participant who answers pplan's questionnaires in the study of `seed`."""
+    from study.questionnaire import VirtualParticipant
+
+    return VirtualParticipant(seed, pplan.index, traits_seed=pplan.population_seed)
+
+
+def run_participant(study: Study, pid: str, *, confirm: ConfirmFn = confirm_all,
+                    participant: Participant | None = None, on_event: EventFn | None = None) -> ParticipantSummary:
+    """Run (or continue) one participant's session to the end of its plan, writing into its folder."""
+    pplan = study.participant_plan(pid)
+    participant = participant if participant is not None else virtual_participant(study.seed, pplan)
+    writer = SessionWriter(study, pid, participant.traits.to_dict() if hasattr(participant, "traits") else None,
+                           on_event)
+    pdir = writer.pdir
     try:
-        save()
-        for step in pplan.steps:
-            if isinstance(step, PlannedTrial):
-                pt = step
-                path = pdir / TRIALS_DIR / pt.file_name
-                spec = TrialSpec(pt.method, pt.food, pt.seed, participant_seed=pplan.person_seed)
-                status, meta = inspect_trial_file(path)
-                if status == "valid" and meta["spec"] != dataclasses.asdict(spec):
-                    raise StudyError(f"{path} holds trial {meta['spec']} but the plan has {dataclasses.asdict(spec)} "
-                                     f"there; move the file out of the study folder")
-                if status == "corrupt":
-                    move_aside(path)
-                record = recorded.get(pt.index)
-                if status == "valid" and record is not None and meta["outcome"].get("outcome") != record["outcome"]:
-                    raise StudyError(f"{path} records outcome {meta['outcome'].get('outcome')!r} but the journal says "
-                                     f"{record['outcome']!r}; one of them does not belong to this study")
-                ran = adopted = False
-                if status == "valid" and record is None:  # killed between the file's rename and the journal line
-                    adopted = True
-                    o = meta["outcome"]
-                    before = (o.get("experience") or {}).get("trust_before")
-                    if trust is not None and before is not None and before != trust:
-                        raise StudyError(f"{path} began with trust {before} but the session's previous trial left "
-                                         f"{trust}; the file does not continue this session")
-                    record = trial_record(pplan, pt, outcome=o["outcome"], cause=o["cause"],
-                                          duration_s=o["duration_s"], experience=o.get("experience") or {},
-                                          session_t_s=clock)
-                    journal.append(record)
-                elif status != "valid":
-                    participant.before_trial(pt.label, pt.food, pt.index, n_trials, pt.extra)
-                    participant_confirm = (lambda stage, _pt=pt: confirm(stage, _pt))
-                    result = run_trial(spec, path, confirm=participant_confirm, methods=methods, foods=foods,
-                                       params=params, trust=trust)
-                    ran = True
-                    n_run += 1
-                    fresh = trial_record(pplan, pt, outcome=result.outcome.outcome, cause=result.outcome.cause,
-                                         duration_s=result.duration_s,
-                                         experience=dict(getattr(result, "experience", None) or {}),
-                                         session_t_s=clock)
-                    if record is None:
-                        record = fresh
-                        journal.append(record)
-                    elif fresh != record:
-                        raise StudyError(f"{path}: re-running trial {pt.index} gave {fresh['outcome']!r}, the journal "
-                                         f"says {record['outcome']!r}; the software or data changed since it ran")
-                clock = record["session_t_s"] + record["duration_s"]
-                if record["experience"].get("trust_after") is not None:
-                    trust = record["experience"]["trust_after"]
-                obs = observation(record)
-                observations.append(obs)
-                if ran:
-                    participant.watch(obs, pt.index, n_trials)
-                save()
-                if ran or adopted:  # progress counts trials that are new in the journal
-                    emit({"event": "trial", "participant": pid, "trial_index": pt.index, "trials_planned": n_trials,
-                          "outcome": record["outcome"], "ran": ran, "path": str(pdir / record["file"])})
-            else:
-                pending = [q for q in step.questions if q.key not in answered]
-                if not pending:
-                    continue
-                for q, value in participant.answer(step, observations, labels, answered=tuple(answered)):
-                    record = answer_record(pplan, q, value, clock)
-                    journal.append(record)
-                    answered[q.key] = record
-                save()
-                emit({"event": "questionnaire", "participant": pid, "key": step.key})
+        writer.save()
+        for step in participant_steps(study.seed, pplan, writer.journal.records, writer.files(),
+                                      participant=participant, confirm=confirm,
+                                      trial_path=lambda pt: pdir / TRIALS_DIR / pt.file_name):
+            writer.accept(step)
     finally:
-        status = save()
-    done = sum(1 for r in journal.records if r["kind"] == "trial")
-    emit({"event": "participant", "participant": pid, "complete": status["complete"]})
-    return ParticipantSummary(pid, done, n_trials, n_run, status["complete"])
+        status = writer.save()
+    return writer.summary(status)
 
 
 # --------------------------------------------------------------------------------- the study
@@ -565,7 +674,7 @@ def participant_progress(study: Study, pid: str, check_files: bool = False) -> t
                         inspect_trial_file(path)[0] != "valid":
                     continue
             done.add(record["trial_index"])
-    return done, len(study.plan.participant(pid).trials)
+    return done, len(study.participant_plan(pid).trials)
 
 
 _WORKER_EVENTS = None
@@ -600,7 +709,7 @@ def run_study(study: Study, participants: Sequence[str] | None = None, *, jobs: 
     if jobs == 1 or len(pids) <= 1:
         out = []
         for pid in pids:
-            person = participant_factory(study.plan.participant(pid)) if participant_factory else None
+            person = participant_factory(study.participant_plan(pid)) if participant_factory else None
             out.append(run_participant(study, pid, confirm=confirm, participant=person, on_event=emit))
         return out
     if participant_factory is not None or confirm is not confirm_all:

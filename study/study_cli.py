@@ -1,7 +1,8 @@
 """`bitelab study`: run the paper's within-subject study, resume it, or print its plan.
 
-    bitelab study run --out DIR [--participants 11] [--seed 0] [--jobs N] [--participant-mode virtual|human] [--yes]
-    bitelab study resume DIR [--jobs N] [--yes]
+    bitelab study run --out DIR [--participants 11] [--seed 0] [--jobs N] [--executor process|ray [--address ADDR]]
+                      [--participant-mode virtual|human] [--yes]
+    bitelab study resume DIR [--jobs N] [--executor process|ray [--address ADDR]] [--yes]
     bitelab study plan [--participants 11] [--seed 0] [--json]
 
 The protocol is data/study.toml (the paper's); `--protocol FILE` runs another (e.g. a tiny one).
@@ -17,7 +18,7 @@ from typing import Optional
 
 import typer
 
-from study.cli_common import console, fail
+from study.cli_common import check_choice, console, fail
 
 study_app = typer.Typer(add_completion=False, no_args_is_help=True, help=__doc__.splitlines()[0])
 
@@ -70,8 +71,26 @@ def _check_only(only: Optional[str], ids) -> list[str]:
     return [only]
 
 
-def _check_run_options(jobs: int, mode: str, yes: bool, seed: int | None = None) -> None:
+EXECUTORS = ("process", "ray")
+
+
+def _check_run_options(jobs: int, mode: str, yes: bool, seed: int | None = None, executor: str = "process",
+                       address: str | None = None) -> None:
     from study.session import MODES
+    check_choice(executor, list(EXECUTORS), "--executor")
+    if executor == "ray":
+        from study.ray_executor import RayUnavailable, ray_module
+        try:
+            ray_module()
+        except RayUnavailable as e:
+            fail(str(e))
+        if mode == "human":
+            fail("--executor ray runs virtual participants only: one person answers at this terminal; "
+                 "use --executor process --jobs 1")
+        if not yes:
+            fail("--executor ray runs participants on Ray workers that cannot ask the proctor; add --yes")
+    elif address is not None:
+        fail(f"--address {address!r} names a Ray cluster; it needs --executor ray")
     if seed is not None and seed < 0:
         fail(f"--seed {seed} is not allowed; seeds are integers >= 0")
     if mode not in MODES:
@@ -106,7 +125,8 @@ def _check_new_study_folder(out: Path) -> None:
 
 # --------------------------------------------------------------------------------- reporting
 class _Reporter:
-    """Trial progress: a live bar when nobody is asked anything, else one line per trial."""
+    """Trial progress with trials/s and the time left (both from the trials run in this call): a live
+    bar when nobody is asked anything, else one line per trial."""
 
     def __init__(self, done: set[tuple[str, int]], total: int, live: bool):
         """done: the (participant, trial index) already recorded with a sound file."""
@@ -119,18 +139,24 @@ class _Reporter:
 
     def __enter__(self):
         if self.live:
-            from rich.progress import (BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn,
-                                       TimeRemainingColumn)
+            from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
             self._progress = Progress(TextColumn("trials"), BarColumn(), MofNCompleteColumn(), TextColumn("elapsed"),
-                                      TimeElapsedColumn(), TextColumn("left"), TimeRemainingColumn(),
-                                      console=console)
+                                      TimeElapsedColumn(), TextColumn("{task.fields[rate]}"), console=console)
             self._progress.start()
-            self._task = self._progress.add_task("trials", total=self.total, completed=self.done)
+            self._task = self._progress.add_task("trials", total=self.total, completed=self.done, rate=self.rate())
         return self
 
     @property
     def done(self) -> int:
         return len(self._done)
+
+    def rate(self) -> str:
+        """"1.23 trials/s, 0:12:34 left" once a trial has run here, else "" (adopted trials do not count)."""
+        if not self._ran:
+            return ""
+        per_s = self._ran / (time.perf_counter() - self._t0)
+        m, s = divmod(int((self.total - self.done) / per_s), 60)
+        return f"{per_s:.2f} trials/s, {m // 60}:{m % 60:02d}:{s:02d} left"
 
     def __exit__(self, *exc):
         if self._progress is not None:
@@ -144,14 +170,10 @@ class _Reporter:
         self._done.add((event.get("participant"), event.get("trial_index")))  # a trial run again counts once
         self._ran += bool(event.get("ran"))
         if self._progress is not None:
-            self._progress.update(self._task, completed=self.done)
+            self._progress.update(self._task, completed=self.done, rate=self.rate())
             return
-        left = ""
-        if self._ran:
-            per_trial = (time.perf_counter() - self._t0) / self._ran
-            m, s = divmod(int(per_trial * (self.total - self.done)), 60)
-            left = f", about {m}:{s:02d} left"
-        _say(f"[{self.done}/{self.total} trials{left}]")
+        rate = self.rate()
+        _say(f"[{self.done}/{self.total} trials{', ' + rate if rate else ''}]")
 
 
 def _summary_table(study) -> None:
@@ -175,7 +197,8 @@ def _fmt(x: float) -> str:
     return "-" if x != x else f"{x:g}"
 
 
-def _execute(study, pids: list[str], *, jobs: int, yes: bool, view: bool = False) -> None:
+def _execute(study, pids: list[str], *, jobs: int, yes: bool, view: bool = False, executor: str = "process",
+             address: str | None = None) -> None:
     """Run the participants, with progress, a summary, and a clean exit on Ctrl-C."""
     from bitelab_data import DataFileError
     from study.questionnaire import TerminalParticipant, ask_until_valid, parse_yes_no
@@ -186,8 +209,10 @@ def _execute(study, pids: list[str], *, jobs: int, yes: bool, view: bool = False
     done_trials = {(pid, index) for pid, (indices, _) in counts.items() for index in indices}
     done, total = len(done_trials), sum(n for _, n in counts.values())
     human = study.mode == "human"
+    where = f"{jobs} job(s)" if executor == "process" else \
+        f"on Ray ({f'cluster {address}' if address or os.environ.get('RAY_ADDRESS') else f'local, {jobs} CPU(s)'})"
     console.print(f"study {study.root}: {len(pids)} participant(s), {total} trials ({total - done} to run), "
-                  f"seed {study.seed}, {study.mode} participants, {jobs} job(s)", highlight=False)
+                  f"seed {study.seed}, {study.mode} participants, {where}", highlight=False)
 
     stage_text = {"scan": "scan the food on the fork", "approach": "move the fork towards the person"}
 
@@ -216,8 +241,13 @@ def _execute(study, pids: list[str], *, jobs: int, yes: bool, view: bool = False
                 if viewer is not None and event.get("event") == "trial" and event.get("ran"):
                     viewer(Path(event["path"]))
 
-            run_study(study, pids, jobs=jobs, confirm=confirm_all if yes else confirm, participant_factory=factory,
-                      on_event=on_event)
+            if executor == "ray":
+                from study.ray_executor import run_study_on_ray
+
+                run_study_on_ray(study, pids, jobs=jobs, address=address, on_event=on_event)
+            else:
+                run_study(study, pids, jobs=jobs, confirm=confirm_all if yes else confirm, participant_factory=factory,
+                          on_event=on_event)
     except (KeyboardInterrupt, typer.Abort):
         console.print(f"\ninterrupted: every finished trial and every answer given is saved in {study.root}; "
                       f"continue with `bitelab study resume {study.root}`", highlight=False)
@@ -241,9 +271,14 @@ def _execute(study, pids: list[str], *, jobs: int, yes: bool, view: bool = False
 @study_app.command()
 def run(
     out: Path = typer.Option(..., "--out", help="New (or empty) folder for the study."),
-    participants: Optional[int] = typer.Option(None, help="Number of participants (1..999); default: the protocol's (11)."),
+    participants: Optional[int] = typer.Option(None, help="Number of participants (1..9999); default: the protocol's (11)."),
     seed: int = typer.Option(0, help="Study seed (>= 0): every plan, person, trial and answer derives from it."),
-    jobs: int = typer.Option(1, help="Participants run in parallel processes (needs --yes); results equal --jobs 1."),
+    jobs: int = typer.Option(1, help="Participants run in parallel processes (needs --yes); results equal --jobs 1. "
+                                     "With --executor ray: the local Ray instance's CPUs."),
+    executor: str = typer.Option("process", help="process: a local process pool; ray: participants as Ray tasks "
+                                 "(needs --yes; pip install -e '.[ray]'). The same files either way."),
+    address: Optional[str] = typer.Option(None, help="--executor ray: a running Ray cluster's address (default: "
+                                          "RAY_ADDRESS, else a local Ray instance with --jobs CPUs)."),
     participant_mode: str = typer.Option("virtual", "--participant-mode",
                                          help="virtual: simulated participants answer; human: a person at this terminal."),
     yes: bool = typer.Option(False, "--yes", "-y", help="Answer the proctor's confirmations yes (unattended runs)."),
@@ -255,7 +290,7 @@ def run(
     """Run a study into a new folder: trials, questionnaires, one session log per participant."""
     from study.protocol import ProtocolError
     from study.session import StudyError, create_study
-    _check_run_options(jobs, participant_mode, yes, seed)
+    _check_run_options(jobs, participant_mode, yes, seed, executor, address)
     proto = _load_protocol(protocol, participants)
     id_list = _parse_ids(ids, proto.participants)
     pids = _check_only(only, id_list)
@@ -267,13 +302,17 @@ def run(
         fail(str(e))
     except OSError as e:
         fail(f"--out {str(out)!r}: cannot create the study there ({e.strerror})")
-    _execute(study, pids, jobs=jobs, yes=yes, view=view)
+    _execute(study, pids, jobs=jobs, yes=yes, view=view, executor=executor, address=address)
 
 
 @study_app.command()
 def resume(
     study_dir: Path = typer.Argument(..., help="A study folder made by `bitelab study run`."),
-    jobs: int = typer.Option(1, help="Participants run in parallel processes (needs --yes)."),
+    jobs: int = typer.Option(1, help="Participants run in parallel processes (needs --yes); with --executor ray: the "
+                                     "local Ray instance's CPUs."),
+    executor: str = typer.Option("process", help="process (a local process pool) or ray (Ray tasks; needs --yes)."),
+    address: Optional[str] = typer.Option(None, help="--executor ray: a running Ray cluster's address (default: "
+                                          "RAY_ADDRESS, else local)."),
     yes: bool = typer.Option(False, "--yes", "-y", help="Answer the proctor's confirmations yes."),
     only: Optional[str] = typer.Option(None, help="Continue only this participant."),
 ) -> None:
@@ -284,14 +323,14 @@ def resume(
         study = open_study(study_dir)
     except DataFileError as e:
         fail(str(e))
-    _check_run_options(jobs, study.mode, yes)
+    _check_run_options(jobs, study.mode, yes, executor=executor, address=address)
     pids = _check_only(only, study.participant_ids)
-    _execute(study, pids, jobs=jobs, yes=yes)
+    _execute(study, pids, jobs=jobs, yes=yes, executor=executor, address=address)
 
 
 @study_app.command()
 def plan(
-    participants: Optional[int] = typer.Option(None, help="Number of participants (1..999); default: the protocol's (11)."),
+    participants: Optional[int] = typer.Option(None, help="Number of participants (1..9999); default: the protocol's (11)."),
     seed: int = typer.Option(0, help="Study seed (>= 0)."),
     protocol: Optional[Path] = typer.Option(None, help="Protocol TOML; default data/study.toml."),
     ids: Optional[str] = typer.Option(None, help="Participant ids, comma-separated."),

@@ -105,7 +105,7 @@ def test_a_random_protocol_file_is_accepted_or_refused_with_a_message(tmp_path, 
 
 
 @settings(max_examples=40, deadline=None, derandomize=True)
-@given(participants=st.one_of(st.integers(-5, 30), st.sampled_from([0, 999, 1000, 10 ** 9]), st.text(max_size=6)),
+@given(participants=st.one_of(st.integers(-5, 30), st.sampled_from([0, 999, 10_000, 10 ** 9]), st.text(max_size=6)),
        seed=st.one_of(st.integers(-(2 ** 70), 2 ** 70), st.text(max_size=6)))
 def test_random_plan_arguments_are_planned_or_refused_without_a_traceback(participants, seed):
     from typer.testing import CliRunner
@@ -149,7 +149,7 @@ def test_random_cli_arguments_end_in_a_message_not_a_traceback(data, tmp_path_fa
         food = data.draw(st.sampled_from(_FOODS) | _WORDS)
         seed = data.draw(st.integers(0, 5) | _INTS)
         out = data.draw(st.just(str(tmp / "t.mcap")) | paths)
-        valid = method in _METHODS and food in _FOODS and isinstance(seed, int) and seed >= 0 and out == str(tmp / "t.mcap")
+        valid = method in _METHODS and food in _FOODS and isinstance(seed, int) and seed >= 0  # (any new out would run)
         if valid:
             out = str(tmp / "file.txt")  # exists: refused before anything runs
         args = ["trial", "--method", method, "--food", food, "--seed", str(seed), "--out", out]
@@ -160,7 +160,7 @@ def test_random_cli_arguments_end_in_a_message_not_a_traceback(data, tmp_path_fa
                 "--ids", data.draw(_WORDS), "--only", data.draw(_WORDS)]
         if data.draw(st.booleans()):
             args.append("--yes")
-        args[4] = str(data.draw(st.integers(-5, 0) | st.integers(1000, 10 ** 6)))  # participants out of range
+        args[4] = str(data.draw(st.integers(-5, 0) | st.integers(10_000, 10 ** 6)))  # participants out of range (1..9999)
     elif command == "study resume":
         args = ["study", "resume", data.draw(paths), "--jobs", str(data.draw(_INTS)), "--only", data.draw(_WORDS)]
     elif command == "analyze":

@@ -135,7 +135,7 @@ def test_latin_square_order_counterbalances_method_order_across_participants():
 
 @pytest.mark.parametrize("change,named", [
     ({"participants": 0}, "participants=0"),
-    ({"participants": 1000}, "participants=1000"),
+    ({"participants": 10_000}, "participants=10000"),
     ({"foods_per_participant": 9}, "foods_per_participant=9"),
     ({"repetitions": "2"}, "repetitions='2'"),
     ({"extra_trials_per_method": -1}, "extra_trials_per_method=-1"),
@@ -289,7 +289,7 @@ def test_study_plan_prints_the_plan_and_writes_nothing(tmp_path, monkeypatch):
 
 @pytest.mark.parametrize("args,named", [
     (["--participants", "0"], "--participants 0"),
-    (["--participants", "1000"], "--participants 1000"),
+    (["--participants", "10000"], "--participants 10000"),
     (["--seed", "-1"], "--seed -1"),
     (["--ids", "P01,../x", "--participants", "2"], "../x"),
 ])

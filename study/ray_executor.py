@@ -1,0 +1,115 @@
+"""A study's participants as Ray tasks (`bitelab study run --executor ray`), for studies that
+outgrow one machine.
+
+A participant is one task (trust carries from trial to trial inside it): a streaming generator that
+runs study.session.participant_steps on a worker, touching no study file, and yields each finished
+trial's journal record with its MCAP bytes and each questionnaire's answers. The driver alone writes
+the study folder, through the same SessionWriter as the process pool (the trial file atomically,
+then its journal line, then the session file), so workers need no shared filesystem, a kill -9 of
+the driver or of a worker loses at most the trials in flight, and `bitelab study resume` (either
+executor) finishes the study. The same seed gives the same bytes as the process pool.
+
+Ray runs locally with `jobs` CPUs unless `address` (or RAY_ADDRESS) names a running cluster. Every
+node needs bitelab installed at the driver's version with the driver's data files (each task checks,
+and refuses to run otherwise). A participant whose worker died is started again from its journal,
+at most MAX_ATTEMPTS times in all.
+"""
+
+from __future__ import annotations
+
+import os
+from collections.abc import Sequence
+from importlib.metadata import version
+
+from study.session import (EventFn, ParticipantSummary, SessionWriter, Study, StudyError, data_digests,
+                           participant_steps, virtual_participant)
+
+INSTALL_HINT = "pip install -e '.[ray]' in the bitelab checkout (or pip install 'ray[default]')"
+MAX_ATTEMPTS = 3
+
+
+class RayUnavailable(StudyError):
+    """Ray is not installed where the driver runs."""
+
+
+def ray_module():
+    """The ray package, or RayUnavailable saying how to install it."""
+    try:
+        import ray
+    except ImportError:
+        raise RayUnavailable(f"--executor ray needs Ray, which is not installed here; install it with "
+                             f"{INSTALL_HINT}, or use --executor process") from None
+    return ray
+
+
+def _participant_task(seed: int, pplan, records: list[dict], on_disk: dict[int, dict], expected: tuple):
+    """On a worker: the participant's remaining steps (virtual participant, every confirmation yes)."""
+    found = (version("bitelab"), data_digests())
+    if found != expected:
+        changed = sorted(k for k in set(found[1]) | set(expected[1]) if found[1].get(k) != expected[1].get(k))
+        raise StudyError(f"this Ray worker runs bitelab {found[0]} with data files differing in {changed}; the "
+                         f"driver runs bitelab {expected[0]}: install the driver's checkout on every node")
+    yield from participant_steps(seed, pplan, records, on_disk, participant=virtual_participant(seed, pplan))
+
+
+def run_study_on_ray(study: Study, participants: Sequence[str] | None = None, *, jobs: int = 1,
+                     address: str | None = None, on_event: EventFn | None = None) -> list[ParticipantSummary]:
+    """Run the given participants (default: all) to completion as Ray tasks; the driver writes every file."""
+    ray = ray_module()
+    pids = list(participants) if participants is not None else list(study.participant_ids)
+    for pid in pids:
+        study.participant_dir(pid)
+    if jobs < 1:
+        raise ValueError(f"jobs={jobs} must be >= 1")
+    address = address or os.environ.get("RAY_ADDRESS") or None
+    started = not ray.is_initialized()
+    if started:
+        where = {"address": address} if address else {"num_cpus": jobs}
+        ray.init(**where, include_dashboard=False, log_to_driver=False, logging_level="ERROR",
+                 runtime_env={"env_vars": {"MUJOCO_GL": os.environ.get("MUJOCO_GL", "egl")}})
+    task = ray.remote(num_cpus=1, max_retries=0, num_returns="streaming")(_participant_task)
+    expected = (version("bitelab"), data_digests())
+    lost = (ray.exceptions.WorkerCrashedError, ray.exceptions.NodeDiedError, ray.exceptions.ObjectLostError,
+            ray.exceptions.LocalRayletDiedError)
+    writers: dict[str, SessionWriter] = {}
+    running: dict = {}  # generator -> participant
+    attempts = dict.fromkeys(pids, 0)
+    summaries: dict[str, ParticipantSummary] = {}
+
+    def start(pid: str) -> None:
+        pplan = study.participant_plan(pid)
+        attempts[pid] += 1
+        writer = writers[pid] = SessionWriter(study, pid, virtual_participant(study.seed, pplan).traits.to_dict(), on_event)
+        writer.save()
+        running[task.remote(study.seed, pplan, list(writer.journal.records), writer.files(), expected)] = pid
+
+    try:
+        for pid in pids:
+            start(pid)
+        while running:
+            ready, _ = ray.wait(list(running), num_returns=1, timeout=1.0)
+            for gen in ready:
+                pid = running[gen]
+                try:
+                    step = ray.get(next(gen))
+                except StopIteration:
+                    del running[gen]
+                    summaries[pid] = writers[pid].summary(writers[pid].save())
+                    continue
+                except lost as e:  # the worker died: what it finished is written; start again from the journal
+                    del running[gen]
+                    if attempts[pid] >= MAX_ATTEMPTS:
+                        raise RuntimeError(f"participant {pid}: its Ray worker died {attempts[pid]} times "
+                                           f"({type(e).__name__}); what finished is saved") from None
+                    start(pid)
+                    continue
+                except ray.exceptions.RayTaskError as e:  # the task itself failed: the worker's own error
+                    cause = e.cause if isinstance(e.cause, Exception) else None
+                    raise (cause or RuntimeError(f"participant {pid}: {e}")) from None
+                writers[pid].accept(step)
+    finally:
+        for gen in running:
+            ray.cancel(gen, force=True)
+        if started:
+            ray.shutdown()
+    return [summaries[pid] for pid in pids]
