@@ -9,19 +9,20 @@ from pathlib import Path
 
 import typer
 from rich.console import Console
+from rich.markup import escape
 
 console = Console()
 
 
 def fail(message: str) -> None:
     """Bad input: say what and what is allowed, exit with code 2."""
-    console.print(f"[bold red]error:[/] {message}")
+    console.print(f"[bold red]error:[/] {escape(message)}")  # (the message's brackets are text: '.[ray]', lists)
     raise typer.Exit(code=2)
 
 
 def fail_machine(message: str) -> None:
     """The machine failed (disk full, permissions changed underway): say what, exit with code 1."""
-    console.print(f"[bold red]error:[/] {message}")
+    console.print(f"[bold red]error:[/] {escape(message)}")
     raise typer.Exit(code=1)
 
 

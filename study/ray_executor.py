@@ -64,7 +64,7 @@ def run_study_on_ray(study: Study, participants: Sequence[str] | None = None, *,
     address = address or os.environ.get("RAY_ADDRESS") or None
     started = not ray.is_initialized()
     if started:
-        where = {"address": address} if address else {"num_cpus": jobs}
+        where = {"address": address} if address else {"address": "local", "num_cpus": jobs}  # never a cluster by chance
         ray.init(**where, include_dashboard=False, log_to_driver=False, logging_level="ERROR",
                  runtime_env={"env_vars": {"MUJOCO_GL": os.environ.get("MUJOCO_GL", "egl")}})
     task = ray.remote(num_cpus=1, max_retries=0, num_returns="streaming")(_participant_task)

@@ -4,6 +4,7 @@ from statsmodels, and alpha when there is no effect, within the Monte-Carlo inte
 
 from __future__ import annotations
 
+import json
 import re
 
 import numpy as np
@@ -230,7 +231,7 @@ def fake_study(root, participants: int, finished: bool = True, seed: int = 0):
     """A study folder whose sessions hold the paper's plan and rankings (Ours preferred) but no trial files:
     what `bitelab power` reads, without simulating a trial."""
     from study.protocol import PlannedTrial, load_protocol
-    from study.session import answer_record, create_study, trial_record, write_session_mcap
+    from study.session import JOURNAL_FILE, answer_record, create_study, trial_record, write_session_mcap
 
     study = create_study(root, load_protocol().with_participants(participants), seed)
     rng = np.random.default_rng(seed)
@@ -252,6 +253,8 @@ def fake_study(root, participants: int, finished: bool = True, seed: int = 0):
                     value = int(rng.integers(1, 6))
                 records.append(answer_record(p, q, value, t))
         write_session_mcap(root / p.participant / "session.mcap", study, p, records, None)
+        (root / p.participant / JOURNAL_FILE).write_bytes(b"".join(json.dumps(r, sort_keys=True).encode() + b"\n"
+                                                                   for r in records))  # as Journal.append writes
     return root
 
 

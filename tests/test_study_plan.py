@@ -328,3 +328,35 @@ def test_head_displacement_costs_comfort_only_beyond_the_participants_threshold(
                for k, head in enumerate((0.005, 0.015, 0.03))]
     assert comfort[0] == pytest.approx(comfort[1], abs=1e-12)  # both within what any bite involves
     assert comfort[2] - comfort[0] == pytest.approx(weight * (0.03 - 0.02) / 0.01, rel=1e-9)
+
+
+# ------------------------------------------------------------------------------ populations
+def test_a_population_seed_shares_the_people_between_studies_and_nothing_else():
+    from study.session import virtual_participant
+
+    shared = [make_plan(protocol(population_seed=7), seed=s) for s in (0, 1)]
+    own = [make_plan(protocol(), seed=s) for s in (0, 1)]
+    a, b = (p.participants for p in shared)
+    assert [p.person_seed for p in a] == [p.person_seed for p in b]  # the same people ...
+    assert [virtual_participant(0, p).traits for p in a] == [virtual_participant(1, p).traits for p in b]
+    assert [t.seed for t in a[0].trials] != [t.seed for t in b[0].trials]  # ... in their own trials
+    assert [p.person_seed for p in own[0].participants] != [p.person_seed for p in own[1].participants]
+    assert [p.person_seed for p in own[0].participants] != [p.person_seed for p in a]
+    bigger = make_plan(protocol(population_seed=7, participants=20), seed=5)  # participant i is the same person
+    assert [p.person_seed for p in bigger.participants[:11]] == [p.person_seed for p in a]
+    assert virtual_participant(0, own[0].participants[0]).traits == VirtualParticipant(0, 0).traits  # as before
+    # written only when set, so a study without it keeps its files
+    assert "population_seed" not in own[0].participants[0].to_dict() and "population_seed" not in protocol().to_tables()["study"]
+    assert a[0].to_dict()["population_seed"] == 7 and protocol(population_seed=7).to_tables()["study"]["population_seed"] == 7
+    with pytest.raises(ProtocolError, match="population_seed=-1"):
+        protocol(population_seed=-1)
+
+
+def test_one_participants_plan_alone_is_its_plan_in_the_whole_study():
+    from study.protocol import participant_plan
+
+    for proto in (protocol(participants=30), protocol(participants=30, order="latin_square", population_seed=3)):
+        whole = make_plan(proto, seed=2)
+        for i in (0, 17, 29):
+            assert participant_plan(proto, 2, i, whole.participants[i].participant) == whole.participants[i]
+            assert whole.participant(whole.participants[i].participant) is whole.participants[i]

@@ -44,6 +44,20 @@ def run_cli(*args, input=None):
     return CliRunner().invoke(app, list(args), input=input, env={"COLUMNS": "200"})
 
 
+def kill_when(cmd: list[str], ready, timeout_s: float = 300) -> None:
+    """Run cmd in its own session and SIGKILL the whole session's process group once ready() is true."""
+    proc = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, start_new_session=True)
+    deadline = time.monotonic() + timeout_s
+    try:
+        while not ready():
+            assert proc.poll() is None, "the study ended before it could be killed"
+            assert time.monotonic() < deadline, "no trial finished in time"
+            time.sleep(0.05)
+    finally:
+        os.killpg(proc.pid, signal.SIGKILL)
+        proc.wait()
+
+
 @pytest.fixture(scope="module")
 def straight(tmp_path_factory):
     """The tiny study run straight through with --jobs 2."""
@@ -85,17 +99,8 @@ def test_a_killed_study_resumes_to_the_same_files_as_a_straight_run(straight, tm
     out = tmp_path / "study"
     cmd = [sys.executable, "-m", "study.cli", "study", "run", "--out", str(out), "--protocol",
            str(tiny_protocol(tmp_path)), "--seed", str(SEED), "--yes"]
-    proc = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, start_new_session=True)
     trials = out / "P01" / "trials"
-    deadline = time.monotonic() + 300
-    try:
-        while not (trials.is_dir() and list(trials.glob("T*.mcap"))):
-            assert proc.poll() is None, "the study ended before it could be killed"
-            assert time.monotonic() < deadline, "no trial finished in time"
-            time.sleep(0.05)
-    finally:
-        os.killpg(proc.pid, signal.SIGKILL)
-        proc.wait()
+    kill_when(cmd, lambda: trials.is_dir() and list(trials.glob("T*.mcap")))
     plan = open_study(out).plan.participant("P01")
     first, second = (trials / t.file_name for t in plan.trials)
     journal = out / "P01" / JOURNAL_FILE
