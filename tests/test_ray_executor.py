@@ -5,6 +5,8 @@ files; without Ray, --executor ray exits 2 saying how to install it."""
 import importlib.util
 import os
 import sys
+import threading
+import time
 
 import pytest
 from test_study_runner import SEED, files, kill_when, run_cli, straight, tiny_protocol  # noqa: F401 (straight: a fixture)
@@ -45,6 +47,34 @@ def test_a_ray_driver_killed_mid_study_resumes_to_the_files_of_a_straight_run(st
     kill_when(cmd, lambda: list(out.glob("*/trials/T*.mcap")), timeout_s=600)
     assert len(list(out.glob("*/trials/T*.mcap"))) < 4  # killed mid-study
     result = run_cli("study", "resume", str(out), "--executor", "ray", "--jobs", "2", "--yes")
+    assert result.exit_code == 0, result.output
+    assert files(out) == files(straight)
+
+
+@needs_ray
+@pytest.mark.slow
+def test_a_ray_worker_killed_mid_study_costs_only_its_trial_in_flight(straight, local_ray, tmp_path):  # noqa: F811
+    import psutil
+
+    out = tmp_path / "study"
+    killed = []
+
+    def kill_a_worker() -> None:  # a worker of this test's own Ray instance (a descendant of this process)
+        deadline = time.monotonic() + 600
+        while not list(out.glob("*/trials/T*.mcap")) and time.monotonic() < deadline:
+            time.sleep(0.05)
+        for proc in psutil.Process().children(recursive=True):
+            if "_participant_task" in " ".join(proc.cmdline()):
+                proc.kill()
+                killed.append(proc.pid)
+                return
+
+    killer = threading.Thread(target=kill_a_worker, daemon=True)
+    killer.start()
+    result = run_cli("study", "run", "--out", str(out), "--protocol", str(tiny_protocol(tmp_path)), "--seed", str(SEED),
+                     "--jobs", "2", "--executor", "ray", "--yes")
+    killer.join()
+    assert killed, "no worker was running a participant when the first trial was written"
     assert result.exit_code == 0, result.output
     assert files(out) == files(straight)
 

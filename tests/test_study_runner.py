@@ -190,7 +190,7 @@ def test_human_mode_through_scripted_input_with_invalid_answers_and_an_interrupt
 # ------------------------------------------------------------------ bad input: code 2, nothing written
 @pytest.mark.parametrize("args,named", [
     (["--participants", "0"], "--participants 0"),
-    (["--participants", "1000"], "--participants 1000"),
+    (["--participants", "10000"], "--participants 10000"),
     (["--participants", "-2"], "--participants -2"),
     (["--ids", "../x", "--participants", "1"], "../x"),
     (["--ids", "P01,P01", "--participants", "2"], "P01"),
