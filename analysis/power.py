@@ -296,7 +296,7 @@ def power_figure(curve: pd.DataFrame, target: float = 0.8, style: FigureStyle = 
                 group = group.sort_values("n")
                 ax.fill_between(group["n"], group["ci_low"], group["ci_high"], color=color, alpha=0.2, linewidth=0)
                 ax.plot(group["n"], group["power"], line, marker="o", markersize=2.5, color=color, linewidth=1.2,
-                        label=TEST_LABELS[test])
+                        label=TEST_LABELS[test][0].upper() + TEST_LABELS[test][1:])
             ax.axhline(target, color="black", linestyle=":", linewidth=0.8)
             ax.axhline(alpha, color="grey", linestyle=":", linewidth=0.8)
             ax.set_ylim(0, 1)

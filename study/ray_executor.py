@@ -18,6 +18,7 @@ at most MAX_ATTEMPTS times in all.
 from __future__ import annotations
 
 import os
+from collections import deque
 from collections.abc import Sequence
 from importlib.metadata import version
 
@@ -49,7 +50,7 @@ def _participant_task(seed: int, pplan, records: list[dict], on_disk: dict[int, 
         changed = sorted(k for k in set(found[1]) | set(expected[1]) if found[1].get(k) != expected[1].get(k))
         raise StudyError(f"this Ray worker runs bitelab {found[0]} with data files differing in {changed}; the "
                          f"driver runs bitelab {expected[0]}: install the driver's checkout on every node")
-    yield from participant_steps(seed, pplan, records, on_disk, participant=virtual_participant(seed, pplan))
+    yield from participant_steps(pplan, records, on_disk, participant=virtual_participant(seed, pplan))
 
 
 def run_study_on_ray(study: Study, participants: Sequence[str] | None = None, *, jobs: int = 1,
@@ -71,6 +72,9 @@ def run_study_on_ray(study: Study, participants: Sequence[str] | None = None, *,
     expected = (version("bitelab"), data_digests())
     lost = (ray.exceptions.WorkerCrashedError, ray.exceptions.NodeDiedError, ray.exceptions.ObjectLostError,
             ray.exceptions.LocalRayletDiedError)
+    # As many participants in flight as Ray has CPUs: the driver waits on that many streams, never on all.
+    in_flight = max(1, int(ray.cluster_resources().get("CPU", jobs)))
+    waiting = deque(pids)
     writers: dict[str, SessionWriter] = {}
     running: dict = {}  # generator -> participant
     attempts = dict.fromkeys(pids, 0)
@@ -84,9 +88,9 @@ def run_study_on_ray(study: Study, participants: Sequence[str] | None = None, *,
         running[task.remote(study.seed, pplan, list(writer.journal.records), writer.files(), expected)] = pid
 
     try:
-        for pid in pids:
-            start(pid)
-        while running:
+        while running or waiting:
+            while waiting and len(running) < in_flight:
+                start(waiting.popleft())
             ready, _ = ray.wait(list(running), num_returns=1, timeout=1.0)
             for gen in ready:
                 pid = running[gen]
@@ -94,14 +98,15 @@ def run_study_on_ray(study: Study, participants: Sequence[str] | None = None, *,
                     step = ray.get(next(gen))
                 except StopIteration:
                     del running[gen]
-                    summaries[pid] = writers[pid].summary(writers[pid].save())
+                    writer = writers.pop(pid)
+                    summaries[pid] = writer.summary(writer.save())
                     continue
                 except lost as e:  # the worker died: what it finished is written; start again from the journal
                     del running[gen]
                     if attempts[pid] >= MAX_ATTEMPTS:
                         raise RuntimeError(f"participant {pid}: its Ray worker died {attempts[pid]} times "
                                            f"({type(e).__name__}); what finished is saved") from None
-                    start(pid)
+                    waiting.appendleft(pid)
                     continue
                 except ray.exceptions.RayTaskError as e:  # the task itself failed: the worker's own error
                     cause = e.cause if isinstance(e.cause, Exception) else None

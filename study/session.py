@@ -18,6 +18,12 @@ The person's trust in the feeder carries over from trial to trial (the trial's e
 trust_after is the next trial's trust, read back from the journal, so a resumed session continues
 with exactly the trust a straight run would have had).
 
+Who writes: a participant's steps (participant_steps) run its trials and questionnaires without
+touching the study folder; SessionWriter, the folder's only writer, takes each finished step and
+writes the trial file (atomically; from its bytes when the trial ran elsewhere, as on a Ray worker,
+study.ray_executor), then the journal line, then the session file. run_participant does both in one
+process; run_study runs participants one after another or in a local process pool.
+
 Resume: a participant's run walks its plan from the start. A trial counts as done when its file
 is a complete MCAP (CRCs checked) holding the planned spec; its journal line is then kept, or, if
 the process died between the file's rename and the journal append, rebuilt from the file's
@@ -501,7 +507,7 @@ class AnswersDone:
     records: tuple[dict, ...]
 
 
-def participant_steps(seed: int, pplan: ParticipantPlan, records: Sequence[dict], on_disk: dict[int, dict], *,
+def participant_steps(pplan: ParticipantPlan, records: Sequence[dict], on_disk: dict[int, dict], *,
                       participant: Participant, confirm: ConfirmFn = confirm_all,
                       trial_path: Callable[[PlannedTrial], Path | None] = lambda pt: None):
     """One participant's session from where its journal `records` end, touching no study file: yields a
@@ -643,7 +649,7 @@ def run_participant(study: Study, pid: str, *, confirm: ConfirmFn = confirm_all,
     pdir = writer.pdir
     try:
         writer.save()
-        for step in participant_steps(study.seed, pplan, writer.journal.records, writer.files(),
+        for step in participant_steps(pplan, writer.journal.records, writer.files(),
                                       participant=participant, confirm=confirm,
                                       trial_path=lambda pt: pdir / TRIALS_DIR / pt.file_name):
             writer.accept(step)
