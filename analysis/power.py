@@ -233,7 +233,10 @@ def study_power(rankings: pd.DataFrame, options: PowerOptions = PowerOptions(),
     for category in categories:
         for grouping in contrasts:
             frame = contrast_rankings(rankings, category, grouping).assign(rank=lambda f: f["rank"].astype(float))
-            curve = bootstrap_power(frame, "rank", "group", "participant", options)
+            try:
+                curve = bootstrap_power(frame, "rank", "group", "participant", options)
+            except ValueError as e:  # e.g. a study without Fixed Pose has no transfer-style contrast
+                raise ValueError(f"contrast {grouping.name!r} on {category}: {e}") from None
             parts.append(curve.assign(category=category, contrast=grouping.name))
     return pd.concat(parts, ignore_index=True)[list(CURVE_COLUMNS)]
 

@@ -176,7 +176,7 @@ def power_command(
     try:
         curve = study_power(logs.rankings, options, contrasts=chosen)
     except ValueError as e:  # a contrast's methods are not in this study's protocol
-        fail(f"study {study_dir!r}: {e}")
+        fail(f"study {study_dir!r}: {e}; choose --contrasts that its methods allow")
     report = write_power_report(curve, out, options, folder.name)
     for sentence in report.sentences:
         console.print(sentence, markup=False, highlight=False)

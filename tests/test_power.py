@@ -220,6 +220,13 @@ def test_bad_options_name_the_value(kwargs, named):
         power.PowerOptions(**kwargs)
 
 
+def test_a_contrast_the_study_cannot_make_is_named():
+    rankings = synthetic_rankings(participants=4)
+    no_fixed_pose = rankings[rankings["method"] != "fixed_pose"]
+    with pytest.raises(ValueError, match="contrast 'transfer_style' on safety.*at least 2 levels"):
+        power.study_power(no_fixed_pose, power.PowerOptions(ns=(4,), draws=10))
+
+
 def test_a_population_needs_two_complete_subjects():
     frame = long_frame([[1.0, 2.0], [2.0, np.nan]], ("a", "b"))
     with pytest.raises(ValueError, match="at least 2 subjects"):
