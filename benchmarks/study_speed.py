@@ -77,7 +77,7 @@ def main() -> None:
                 trees[f"{executor} {jobs}"] = tree(root)
     paper = load_protocol()
     per_participant = paper.trials_per_participant
-    print(f"study: {args.participants} participant(s), {rows[0][1]} trials, seed {args.seed}, logging on, "
+    print(f"study: {args.participants} participant(s), {rows[0][2]} trials, seed {args.seed}, logging on, "
           f"{os.cpu_count()} cpus")
     print(f"{'executor jobs':>13} {'trials':>6} {'wall [s]':>9} {'s/trial':>8} {'trials/s':>8} {'MB':>8}   paper study "
           f"({PAPER_PARTICIPANTS} x {per_participant} = {PAPER_PARTICIPANTS * per_participant} trials)")

@@ -151,7 +151,7 @@ class _Reporter:
         return len(self._done)
 
     def rate(self) -> str:
-        """"1.23 trials/s, 0:12:34 left" once a trial has run here, else "" (adopted trials do not count)."""
+        """The rate and the time left ("1.23 trials/s, 0:12:34 left") once a trial ran in this call, else ""."""
         if not self._ran:
             return ""
         per_s = self._ran / (time.perf_counter() - self._t0)
