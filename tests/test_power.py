@@ -211,7 +211,7 @@ def test_the_same_seed_gives_the_same_curve():
 
 
 @pytest.mark.parametrize("kwargs, named", [
-    ({"ns": (4, 1000)}, "1000"), ({"ns": (1,)}, r"\[1\]"), ({"ns": ()}, r"\[\]"), ({"ns": (4, 4)}, "repeat"),
+    ({"ns": (4, 10_000)}, "10000"), ({"ns": (1,)}, r"\[1\]"), ({"ns": ()}, r"\[\]"), ({"ns": (4, 4)}, "repeat"),
     ({"draws": 0}, "draws=0"), ({"alpha": 1.5}, "alpha=1.5"), ({"tests": ("anova", "t_test")}, "t_test"),
     ({"seed": -1}, "seed=-1"), ({"confidence": 0}, "confidence=0"),
 ])
