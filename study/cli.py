@@ -3,18 +3,22 @@
 from __future__ import annotations
 
 from pathlib import Path
+from typing import Optional
 
 import typer
 from rich.table import Table
 
 from bitelab_data import DataFileError
-from study.cli_common import check_choice, check_new_output_file, check_output_folder, console, fail, fail_machine
+from study.cli_common import (METHODS_OPTION_HELP, check_choice, check_new_output_file, check_output_folder, console, fail,
+                              fail_machine, load_methods_checked)
 from study.log_cli import register as register_log_commands
 from study.study_cli import study_app
+from study.tune_cli import register as register_tune_command
 
 app = typer.Typer(add_completion=False, no_args_is_help=True, help=__doc__)
 app.add_typer(study_app, name="study")
 register_log_commands(app)
+register_tune_command(app)
 
 
 def print_timeline(result) -> None:
@@ -35,18 +39,19 @@ def print_timeline(result) -> None:
 
 @app.command()
 def trial(
-    method: str = typer.Option("ours", help="Feeding method: a key of data/methods.toml (ours, less_reactive, more_reactive, fixed_pose, human_oracle)."),
+    method: str = typer.Option("ours", help="Feeding method: a key of data/methods.toml (ours, less_reactive, more_reactive, fixed_pose, human_oracle) or of a --methods file."),
     food: str = typer.Option("strawberry", help="Food: a key of data/foods.toml (broccoli, blueberry, cherry_tomato, strawberry, carrot, pineapple, tofu, cheesecake)."),
     seed: int = typer.Option(0, help="Seed of the trial's random draws (person, sensor noise, food placement)."),
     out: Path = typer.Option(Path("runs/trial.mcap"), help="MCAP file to write; must not exist yet."),
+    methods_files: Optional[list[Path]] = typer.Option(None, "--methods", help=METHODS_OPTION_HELP),
 ) -> None:
     """Run one simulated bite transfer, print its timeline and write it to an MCAP file."""
-    from controller.config import load_methods
     from sim.food import load_foods
     from study.trial import TrialSpec, run_trial
 
+    methods = load_methods_checked(methods_files)
     try:
-        methods, foods = load_methods(), load_foods()
+        foods = load_foods()
     except DataFileError as e:
         fail(str(e))
     if seed < 0:
@@ -106,10 +111,28 @@ def analyze(
     from analysis.report import write_report
 
     study_dir = _check_study_folder(target, ", or 'wrist'")
+    _check_paper_methods(study_dir)
     report = write_report(study_dir, check_output_folder(out), verify=verify)
     for name, why in report.logs.skipped:
         console.print(f"[yellow]warning:[/] left out {name}: {why}")
     console.print(f"read {len(report.logs.read)} files in {report.seconds:.1f} s; report: {report.path}")
+
+
+def _check_paper_methods(study_dir: Path) -> None:
+    """The report is the paper's: its tables and statistics are for the paper's five methods."""
+    from analysis.tables import METHODS
+    from bitelab_data import load_toml
+    from study.session import STUDY_FILE
+
+    try:
+        methods = load_toml(study_dir / STUDY_FILE).get("study", {}).get("methods", [])
+    except DataFileError:
+        return  # no or a damaged study.toml: the report reads the sessions and names what it cannot use
+    other = sorted(set(methods) - set(METHODS))
+    if other:
+        fail(f"{str(study_dir)!r} compares methods {other} beside the paper's; the report's tables and statistics are "
+             f"for the paper's methods ({', '.join(METHODS)}) only. Run such a study with those, or compare a tuned "
+             f"method with benchmarks/tuning_value.py")
 
 
 def _check_study_folder(target: str, alternative: str = "") -> Path:
@@ -159,6 +182,7 @@ def power_command(
     except ValueError as e:
         fail(str(e))
     folder = _check_study_folder(study_dir)
+    _check_paper_methods(folder)
     logs = read_study(folder)
     if logs.incomplete:
         fail(f"study {study_dir!r} is not finished: participant(s) {', '.join(logs.incomplete)} have not completed "

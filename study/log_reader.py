@@ -11,6 +11,7 @@ The format is described in docs/log-format.md.
 
 from __future__ import annotations
 
+import hashlib
 import json
 import struct
 import zlib
@@ -23,16 +24,20 @@ from typing import Any, Iterable, NamedTuple
 import numpy as np
 from scipy.spatial.transform import Rotation
 
-from study.log_schema import (SCHEMA_VERSION, STATE_FIELDS, TOPIC_EVENT_FIELDS, TOPIC_EVENTS, TOPIC_OUTCOME, TOPIC_PLAN, TOPIC_STATE,
-                              TOPIC_TF, decoder_factories)
+from controller.wrench_estimation import external_wrench_world
+from study.log_schema import (DERIVED_STATE_FIELDS, LEGACY_STATE_FIELDS, SCHEMA_VERSION, STATE_DTYPES, STATE_FIELDS,
+                              TOPIC_EVENT_FIELDS, TOPIC_EVENTS, TOPIC_OUTCOME, TOPIC_PLAN, TOPIC_STATE, TOPIC_TF,
+                              decoder_factories)
+from study.state_coding import decode_column
 
 MCAP_MAGIC = b"\x89MCAP0\r\n"
 TRIAL_RECORD = "bitelab.trial"
 OUTCOME_RECORD = "bitelab.outcome"
-KNOWN_SCHEMA_VERSIONS = ("1", SCHEMA_VERSION)  # 1: events without /events/fields
+KNOWN_SCHEMA_VERSIONS = ("1", "2", SCHEMA_VERSION)  # 1: events without /events/fields; 2: StateBlock state
+ASSETS_RECORD = "bitelab.assets"  # attachment name -> sha256 of the ones kept in a study's assets/ folder
+ASSET_SEARCH_DEPTH = 3  # folders above a trial's own where assets/ may be (STUDY/P01/trials/T001.mcap: 2)
 # What replay and analysis need from the trial record (see docs/log-format.md).
 REQUIRED_TRIAL_KEYS = ("schema_version", "spec", "method", "food", "person", "controller", "phases", "timestep_s")
-_DTYPES = {"double": np.float64, "float": np.float32, "uint32": np.uint32}
 
 
 class LogFileError(Exception):
@@ -99,6 +104,7 @@ class TrialInfo:
     channels: dict[str, ChannelInfo]  # by topic
     attachment_names: tuple[str, ...]
     other_metadata: dict[str, dict] = field(default_factory=dict)  # any further metadata records, raw strings
+    assets: dict[str, str] = field(default_factory=dict)  # attachments kept in a study's assets/: name -> sha256
 
     @property
     def spec(self) -> dict:
@@ -275,8 +281,40 @@ def _info(r: _Reader) -> TrialInfo:
         raise LogFileError(path, f"has log schema_version {trial['schema_version']!r}; this bitelab reads "
                                  f"{list(KNOWN_SCHEMA_VERSIONS)}")
     outcome = _decode_record(path, OUTCOME_RECORD, meta.pop(OUTCOME_RECORD)) if OUTCOME_RECORD in meta else {}
+    assets = _decode_record(path, ASSETS_RECORD, meta.pop(ASSETS_RECORD)) if ASSETS_RECORD in meta else {}
     names = tuple(a.name for a in r.summary.attachment_indexes)
-    return TrialInfo(path, trial, outcome, _channels(r.summary), names, meta)
+    return TrialInfo(path, trial, outcome, _channels(r.summary), names, meta, assets)
+
+
+def asset_file_name(name: str, sha256: str) -> str:
+    """An asset's file in a study's assets/ folder: content-addressed, with its name for people."""
+    return f"{sha256}-{name}"
+
+
+def asset_sha256(file_name: str) -> str | None:
+    """The content hash an asset's file name (`asset_file_name`) promises; None for other files."""
+    digest, _, name = file_name.partition("-")
+    is_hex = len(digest) == 64 and all(c in "0123456789abcdef" for c in digest)
+    return digest if is_hex and name and not name.endswith(".partial") and ".corrupt" not in name else None
+
+
+def read_assets(info: TrialInfo) -> dict[str, bytes]:
+    """The attachments a trial keeps in its study's assets/ folder (the nearest one above the file,
+    up to ASSET_SEARCH_DEPTH folders up), each checked against its sha256."""
+    out = {}
+    for name, digest in info.assets.items():
+        file = asset_file_name(name, digest)
+        folders = list(info.path.resolve().parents)[:ASSET_SEARCH_DEPTH + 1]
+        found = next((f / "assets" / file for f in folders if (f / "assets" / file).is_file()), None)
+        if found is None:
+            raise LogFileError(info.path, f"keeps its {name} in a study's assets folder as {file}, and no assets/ "
+                                          f"folder beside it or up to {ASSET_SEARCH_DEPTH} folders above has it: "
+                                          "open it inside its study folder (from there `bitelab export` copies it out self-contained)")
+        data = found.read_bytes()
+        if hashlib.sha256(data).hexdigest() != digest:
+            raise LogFileError(info.path, f"its {name} ({found}) fails its sha256 check: the asset was changed or damaged")
+        out[name] = data
+    return out
 
 
 NO_DATA_CRC = "has no data-section CRC (written before bitelab wrote one): its metadata cannot be checked alone"
@@ -309,7 +347,10 @@ def verify_log(path: Path | str) -> None:
         r._check_attachment_crcs()
         for _ in r.iter_raw():
             pass
+        info = _info(r) if TRIAL_RECORD in r.metadata() else None
     _check_section_crcs(path)
+    if info is not None:
+        read_assets(info)
 
 
 FOOTER_BYTES = 1 + 8 + 8 + 8 + 4  # opcode, length, summary_start, summary_offset_start, summary_crc
@@ -338,11 +379,12 @@ def _check_section_crcs(path: Path) -> bool:
 
 
 def state_columns(blocks: list, path: Path | str = "<memory>") -> dict[str, np.ndarray]:
-    """Concatenate decoded StateBlocks into {name: (N, width)} arrays (dtype from STATE_FIELDS)."""
-    cols: dict[str, list[np.ndarray]] = {name: [] for name, _, _, _ in STATE_FIELDS}
+    """Concatenate decoded StateBlocks (schemas 1 and 2) into {name: (N, width)} arrays (dtype from
+    LEGACY_STATE_FIELDS)."""
+    cols: dict[str, list[np.ndarray]] = {name: [] for name, _, _, _ in LEGACY_STATE_FIELDS}
     for i, b in enumerate(blocks):
         n = int(b.n)
-        for name, typ, width, _ in STATE_FIELDS:
+        for name, typ, width, _ in LEGACY_STATE_FIELDS:
             try:
                 values = getattr(b, name)
             except AttributeError:
@@ -350,12 +392,53 @@ def state_columns(blocks: list, path: Path | str = "<memory>") -> dict[str, np.n
             if len(values) != n * width:
                 raise LogFileError(path, f"{TOPIC_STATE} block {i} is corrupt: {name} has {len(values)} values, "
                                          f"expected n * width = {n} * {width}")
-            cols[name].append(np.asarray(values, dtype=_DTYPES[typ]).reshape(n, width))
-    out = {}
-    for name, typ, width, _ in STATE_FIELDS:
-        parts = cols[name]
-        out[name] = np.concatenate(parts) if parts else np.zeros((0, width), dtype=_DTYPES[typ])
-    return out
+            cols[name].append(np.asarray(values, dtype=STATE_DTYPES[typ]).reshape(n, width))
+    return {name: np.concatenate(cols[name]) if cols[name] else np.zeros((0, width), dtype=STATE_DTYPES[typ])
+            for name, typ, width, _ in LEGACY_STATE_FIELDS}
+
+
+def columns_from_state_columns(blocks: list, path: Path | str = "<memory>") -> dict[str, np.ndarray]:
+    """Decode StateColumns messages (schema 3) into {name: (N, width)} arrays of every STATE_FIELDS
+    field, the derived ones recomputed (`derived_state`)."""
+    parts: dict[str, list[np.ndarray]] = {name: [] for name, _, _, _ in STATE_FIELDS if name not in DERIVED_STATE_FIELDS}
+    dtypes = {name: STATE_DTYPES[typ] for name, typ, _, _ in STATE_FIELDS}
+    for i, b in enumerate(blocks):
+        n = int(b.n)
+        seen = set()
+        for c in b.columns:
+            if c.name not in parts:
+                continue  # a field this reader does not know (a newer writer's): left out
+            try:
+                values = decode_column(c.data, c.dtype, int(c.width), int(c.delta_order))
+                if len(c.counts_per_unit):  # a sensor's counts: back to its unit, at the field's precision
+                    values = (values.astype(np.float64) / np.asarray(c.counts_per_unit)).astype(dtypes[c.name])
+            except (ValueError, TypeError) as e:
+                raise LogFileError(path, f"{TOPIC_STATE} block {i} is corrupt: column {c.name!r}: {e}") from None
+            if len(values) != n:
+                raise LogFileError(path, f"{TOPIC_STATE} block {i} is corrupt: column {c.name!r} has {len(values)} "
+                                         f"samples, the block {n} ticks")
+            parts[c.name].append(values)
+            seen.add(c.name)
+        missing = sorted(set(parts) - seen)
+        if missing:
+            raise LogFileError(path, f"{TOPIC_STATE} block {i} has no column {missing[0]!r} (a different schema)")
+    out = {name: np.concatenate(p) for name, p in parts.items()}
+    out.update(derived_state(out))
+    return {name: out[name] for name, _, _, _ in STATE_FIELDS}
+
+
+def derived_state(state: Mapping[str, np.ndarray]) -> dict[str, np.ndarray]:
+    """The DERIVED_STATE_FIELDS from the stored ones: the external wrench estimate from the F/T
+    reading, the controller's bias and payload mass, and the sensor's orientation (the fork-tip
+    frame's: the sensor sits at the fork body's origin, unrotated), as the controller computed it
+    but from the stored float32 values. A row's bias and mass are those after the tick's
+    phase-machine turn, and a tare in that turn comes after the tick's wrench: so tick k's wrench
+    used the estimates of row k - 1."""
+    before = np.maximum(np.arange(len(state["ft_bias"])) - 1, 0)
+    R_world_ft = quat_wxyz_to_matrix(state["quat_fork_wxyz"].astype(np.float64))
+    wrench = external_wrench_world(state["ft_raw"].astype(np.float64), state["ft_bias"][before], R_world_ft,
+                                   state["payload_mass_kg"][before, 0])
+    return {"wrench_ext_world": wrench.astype(np.float32)}
 
 
 def read_state(path: Path | str) -> dict[str, np.ndarray]:
@@ -369,9 +452,10 @@ def read_state(path: Path | str) -> dict[str, np.ndarray]:
 
 def _read_state(r: _Reader) -> dict[str, np.ndarray]:
     blocks = []
-    decoder = None
+    decoder = schema_name = None
     for schema, channel, message in r.iter_raw([TOPIC_STATE]):
         if decoder is None:
+            schema_name = schema.name if schema else None
             decoder = r.decoder(schema, channel)
             if decoder is None:
                 raise LogFileError(r.path, f"{TOPIC_STATE} has no decodable schema ({schema.name if schema else None})")
@@ -381,6 +465,8 @@ def _read_state(r: _Reader) -> dict[str, np.ndarray]:
             raise _corrupt(r.path, e, f"decoding a {TOPIC_STATE} message") from None
     if not blocks:
         raise LogFileError(r.path, f"has no {TOPIC_STATE} messages (the 1 kHz controller state)")
+    if schema_name == "bitelab.StateColumns":
+        return columns_from_state_columns(blocks, r.path)
     return state_columns(blocks, r.path)
 
 
@@ -402,7 +488,7 @@ def read_trial(path: Path | str, *, topics: Iterable[str] | None = None) -> Tria
     with _Reader(path) as r:
         info = _info(r)
         state = _read_state(r)
-        attachments = r.attachments()
+        attachments = {**r.attachments(), **read_assets(info)}
         wanted = None if topics is None else set(topics) - {TOPIC_STATE}
         other_topics = [t for t in info.channels if t != TOPIC_STATE and (wanted is None or t in wanted)]
         events, event_fields, plans, tf_rows, outcome_msg = [], [], [], {}, None
@@ -450,7 +536,7 @@ def read_trial(path: Path | str, *, topics: Iterable[str] | None = None) -> Tria
         a = np.asarray(rows, dtype=np.float64)
         frames[child] = FrameSeries(parent, a[:, 0], a[:, 1:4], a[:, 4:8])
     return TrialLog(info.path, info.trial, info.outcome, info.channels, info.attachment_names, info.other_metadata,
-                    state=state, events=tuple(events), plans=tuple(plans), frames=frames, outcome_message=outcome_msg,
+                    info.assets, state=state, events=tuple(events), plans=tuple(plans), frames=frames, outcome_message=outcome_msg,
                     attachments=attachments, messages=messages)
 
 

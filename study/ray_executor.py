@@ -23,7 +23,7 @@ from collections.abc import Sequence
 from importlib.metadata import version
 
 from study.session import (EventFn, ParticipantSummary, SessionWriter, Study, StudyError, data_digests,
-                           participant_steps, virtual_participant)
+                           participant_steps, prepare_assets, study_methods, virtual_participant)
 
 INSTALL_HINT = "pip install -e '.[ray]' in the bitelab checkout (or pip install 'ray[default]')"
 MAX_ATTEMPTS = 3
@@ -43,14 +43,15 @@ def ray_module():
     return ray
 
 
-def _participant_task(seed: int, pplan, records: list[dict], on_disk: dict[int, dict], expected: tuple):
-    """On a worker: the participant's remaining steps (virtual participant, every confirmation yes)."""
+def _participant_task(seed: int, pplan, records: list[dict], on_disk: dict[int, dict], methods: dict, expected: tuple):
+    """On a worker: the participant's remaining steps (virtual participant, every confirmation yes); the
+    study's methods come from the driver (a study may add methods in its own folder)."""
     found = (version("bitelab"), data_digests())
     if found != expected:
         changed = sorted(k for k in set(found[1]) | set(expected[1]) if found[1].get(k) != expected[1].get(k))
         raise StudyError(f"this Ray worker runs bitelab {found[0]} with data files differing in {changed}; the "
                          f"driver runs bitelab {expected[0]}: install the driver's checkout on every node")
-    yield from participant_steps(pplan, records, on_disk, participant=virtual_participant(seed, pplan))
+    yield from participant_steps(pplan, records, on_disk, participant=virtual_participant(seed, pplan), methods=methods)
 
 
 def run_study_on_ray(study: Study, participants: Sequence[str] | None = None, *, jobs: int = 1,
@@ -62,6 +63,10 @@ def run_study_on_ray(study: Study, participants: Sequence[str] | None = None, *,
         study.participant_dir(pid)
     if jobs < 1:
         raise ValueError(f"jobs={jobs} must be >= 1")
+    emit = on_event or (lambda event: None)
+    for path in prepare_assets(study):  # the driver keeps the shared assets; a worker's trial file only names them
+        emit({"event": "asset_moved_aside", "path": str(path)})
+    methods = study_methods(study.root)
     address = address or os.environ.get("RAY_ADDRESS") or None
     started = not ray.is_initialized()
     if started:
@@ -85,7 +90,7 @@ def run_study_on_ray(study: Study, participants: Sequence[str] | None = None, *,
         attempts[pid] += 1
         writer = writers[pid] = SessionWriter(study, pid, virtual_participant(study.seed, pplan).traits.to_dict(), on_event)
         writer.save()
-        running[task.remote(study.seed, pplan, list(writer.journal.records), writer.files(), expected)] = pid
+        running[task.remote(study.seed, pplan, list(writer.journal.records), writer.files(), methods, expected)] = pid
 
     try:
         while running or waiting:

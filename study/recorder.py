@@ -7,6 +7,7 @@ wall-clock time, host name or absolute path: the same seed gives the same bytes.
 
 from __future__ import annotations
 
+import hashlib
 import io
 import json
 import os
@@ -19,19 +20,21 @@ from foxglove_schemas_protobuf.FrameTransforms_pb2 import FrameTransforms
 from foxglove_schemas_protobuf.Log_pb2 import Log
 from foxglove_schemas_protobuf.PackedElementField_pb2 import PackedElementField
 from foxglove_schemas_protobuf.PointCloud_pb2 import PointCloud
-from foxglove_schemas_protobuf.Pose_pb2 import Pose
 from foxglove_schemas_protobuf.PosesInFrame_pb2 import PosesInFrame
+from foxglove_schemas_protobuf.SceneUpdate_pb2 import SceneUpdate
 from google.protobuf.timestamp_pb2 import Timestamp
 from mcap.writer import CompressionType
 from mcap.writer import Writer as McapWriter
 from mcap_protobuf.schema import register_schema
+from scipy.spatial.transform import Rotation
 
-from study.log_schema import (STATE_FIELDS, TOPIC_EVENT_FIELDS, TOPIC_EVENTS, TOPIC_FACE, TOPIC_OUTCOME, TOPIC_PLAN, TOPIC_SCAN_IMAGE,
-                              TOPIC_SCAN_POINTS, TOPIC_SCAN_RESULT, TOPIC_STATE, TOPIC_TF, TOPIC_WRIST_IMAGE,
-                              StateBlock)
-from study.protobuf_wire import encode_frame_transforms, encode_state_blocks, encoded
-
-BLOCK_TICKS = 100
+from sim.body_geometry import GeomShape, surface_points_body_m
+from study.log_reader import ASSETS_RECORD, asset_file_name, read_assets, read_trial_info
+from study.log_schema import (DERIVED_STATE_FIELDS, STATE_BLOCK_TICKS, STATE_CODING, STATE_DTYPES, STATE_FIELDS, TOPIC_BODIES, TOPIC_SCENE,
+                              TOPIC_EVENT_FIELDS, TOPIC_EVENTS, TOPIC_FACE, TOPIC_OUTCOME, TOPIC_PLAN, TOPIC_SCAN_IMAGE,
+                              TOPIC_SCAN_POINTS, TOPIC_SCAN_RESULT, TOPIC_STATE, TOPIC_TF, TOPIC_WRIST_IMAGE, StateColumns)
+from study.protobuf_wire import encode_frame_transforms, encoded
+from study.state_coding import encode_column
 
 
 def _state_columns() -> dict[str, tuple[int, int]]:
@@ -43,7 +46,6 @@ def _state_columns() -> dict[str, tuple[int, int]]:
 
 STATE_COLUMNS = _state_columns()  # {field: (first, last + 1) column of a StateBuffer row}
 STATE_ROW_WIDTH = max(stop for _, stop in STATE_COLUMNS.values())
-_DTYPES = {"double": np.float64, "float": np.float32, "uint32": np.uint32}
 
 
 class StateBuffer:
@@ -77,7 +79,7 @@ class StateBuffer:
     def column(self, name: str) -> np.ndarray:
         """Field `name` (n, width) as the log stores it (double, float32 or uint32)."""
         typ = next(t for f, t, _, _ in STATE_FIELDS if f == name)
-        return self._views[name][: self.n].astype(_DTYPES[typ])
+        return self._views[name][: self.n].astype(STATE_DTYPES[typ])
 
 
 def _ts(t_s: float) -> Timestamp:
@@ -128,6 +130,18 @@ class Writer:
     def add_metadata(self, name: str, data: dict[str, str]) -> None:
         self._mcap.add_metadata(name, data)
 
+    def copy_channels(self, summary) -> dict[int, int]:
+        """Register another file's schemas and channels (an mcap Summary) as they are; returns its
+        channel ids -> this file's."""
+        schema_ids = {sid: self._mcap.register_schema(s.name, s.encoding, s.data) for sid, s in summary.schemas.items()}
+        return {cid: self._mcap.register_channel(c.topic, c.message_encoding, schema_ids.get(c.schema_id, 0), c.metadata)
+                for cid, c in summary.channels.items()}
+
+    def add_raw_message(self, channel_id: int, data: bytes, log_time: int, publish_time: int, sequence: int = 0) -> None:
+        """An already encoded message on a channel of `copy_channels`."""
+        self._mcap.add_message(channel_id=channel_id, log_time=log_time, data=data, publish_time=publish_time,
+                               sequence=sequence)
+
     def add_attachment(self, *, name: str, media_type: str, data: bytes) -> None:
         self._mcap.add_attachment(create_time=0, log_time=0, name=name, media_type=media_type, data=data)
 
@@ -140,34 +154,71 @@ def partial_path(path: Path) -> Path:
     return path.with_name(f".{path.name}.partial")
 
 
+def _media_type(name: str) -> str:
+    return "application/xml" if name.endswith(".xml") else "application/octet-stream"
+
+
+def write_atomic(path: Path, data: bytes) -> None:
+    """Write a file whole or not at all: a temporary of this process beside it, synced, renamed."""
+    path = Path(path)
+    tmp = path.with_name(f".{path.name}.{os.getpid()}.partial")
+    with open(tmp, "wb") as f:
+        f.write(data)
+        f.flush()
+        os.fsync(f.fileno())
+    os.replace(tmp, path)
+
+
+def store_asset(assets_dir: Path, name: str, data: bytes) -> str:
+    """Keep `data` once in `assets_dir` under its content's sha256 (a file already there holds the
+    same content and is left as it is); returns the hex digest."""
+    digest = hashlib.sha256(data).hexdigest()
+    target = Path(assets_dir) / asset_file_name(name, digest)
+    if not target.exists():
+        target.parent.mkdir(parents=True, exist_ok=True)
+        write_atomic(target, data)
+    return digest
+
+
 def write_trial_mcap(path: Path, *, metadata: dict[str, dict], state: StateBuffer,
                      body_poses: BodyPoses,
                      plans: list[tuple[float, np.ndarray, np.ndarray]], events: list,
                      outcome: dict, scene_xml: str, attachments: dict[str, bytes] | None = None,
-                     perception: list[dict] | None = None) -> None:
+                     perception: list[dict] | None = None, assets_dir: Path | None = None,
+                     shared: tuple[str, ...] = (), counts_per_unit: dict[str, np.ndarray] | None = None,
+                     body_shapes: list[GeomShape] | tuple = ()) -> None:
     """Write the trial file atomically. `metadata` maps record names to JSON-able dicts; `events`
-    are controller.types.Event (or (t_s, kind, detail) tuples, without fields)."""
+    are controller.types.Event (or (t_s, kind, detail) tuples, without fields). With `assets_dir`
+    (a study's), the attachments named in `shared` (what many trials carry alike: the scene, the
+    face texture) are kept there once by content hash, and the file names them in its
+    ASSETS_RECORD instead of carrying them. `counts_per_unit` names state fields that are a
+    sensor's whole counts (the F/T reading), stored as those integers. `body_shapes` (the
+    geoms of the /tf bodies) go out once, for viewers that do not read MJCF: as points on each
+    body's surface (/bodies/<body>) and as Foxglove primitives (/scene)."""
     path = Path(path)
     tmp = partial_path(path)
+    files = {"scene.xml": scene_xml.encode(), **(attachments or {})}
+    shared_digests = {}
+    if assets_dir is not None:
+        shared_digests = {name: store_asset(assets_dir, name, files[name]) for name in shared}
     try:
         with open(tmp, "wb") as f:
             w = Writer(f)
-            for name, record in metadata.items():
+            for name, record in {**metadata, **({ASSETS_RECORD: shared_digests} if shared_digests else {})}.items():
                 w.add_metadata(name, {k: json.dumps(v, sort_keys=True) for k, v in record.items()})
-            w.add_attachment(name="scene.xml", media_type="application/xml", data=scene_xml.encode())
-            for name, data in (attachments or {}).items():
-                w.add_attachment(name=name, media_type="application/octet-stream", data=data)
-            _write_state(w, state)
+            for name, data in files.items():
+                if name not in shared_digests:
+                    w.add_attachment(name=name, media_type=_media_type(name), data=data)
+            _write_state(w, state, counts_per_unit or {})
             for rec in perception or []:
                 _write_perception(w, rec)
             _write_transforms(w, body_poses)
+            if body_shapes:
+                _write_body_geometry(w, list(body_shapes))
             for t_s, p, q in plans:
                 msg = PosesInFrame(timestamp=_ts(t_s), frame_id="world")
                 for pi, qi in zip(p, q):
-                    pose = Pose()
-                    pose.position.x, pose.position.y, pose.position.z = (float(v) for v in pi)
-                    pose.orientation.w, pose.orientation.x, pose.orientation.y, pose.orientation.z = (float(v) for v in qi)
-                    msg.poses.append(pose)
+                    _set_pose(msg.poses.add(), pi, qi)
                 w.write_message(TOPIC_PLAN, msg, log_time=_ns(t_s), publish_time=_ns(t_s))
             for event in events:
                 t_s, kind, detail = event[:3]
@@ -185,18 +236,115 @@ def write_trial_mcap(path: Path, *, metadata: dict[str, dict], state: StateBuffe
         raise
 
 
-def _write_state(w: Writer, state: StateBuffer) -> None:
-    cols = {name: state.column(name) for name, _, _, _ in STATE_FIELDS}
-    for start, data in zip(range(0, state.n, BLOCK_TICKS), encode_state_blocks(cols, BLOCK_TICKS)):
-        t0 = float(cols["t_s"][start, 0])
-        w.write_message(TOPIC_STATE, encoded(StateBlock, data), log_time=_ns(t0), publish_time=_ns(t0))
+def as_counts(values: np.ndarray, counts_per_unit: np.ndarray) -> np.ndarray | None:
+    """`values` (n, w) as int32 counts if every value is count / counts_per_unit exactly (at the
+    values' own precision), else None."""
+    counts = np.rint(values.astype(np.float64) * counts_per_unit)
+    if not (np.abs(counts) < 2**31).all():
+        return None
+    back = (counts / counts_per_unit).astype(values.dtype)
+    return counts.astype("<i4") if back.tobytes() == values.tobytes() else None
+
+
+def _write_state(w: Writer, state: StateBuffer, counts_per_unit: dict[str, np.ndarray]) -> None:
+    """The stored fields in StateColumns of STATE_BLOCK_TICKS ticks (the last one shorter); a field
+    in `counts_per_unit` whose values are whole counts is stored as those counts."""
+    stored = []
+    for name, typ, width, _ in STATE_FIELDS:
+        if name in DERIVED_STATE_FIELDS:
+            continue
+        values, dtype, scale = state.column(name), STATE_DTYPES[typ], ()
+        counts = as_counts(values, np.asarray(counts_per_unit[name], dtype=float)) if name in counts_per_unit else None
+        if counts is not None:
+            values, dtype, scale = counts, "<i4", tuple(float(c) for c in counts_per_unit[name])
+        stored.append((name, dtype, width, STATE_CODING[name].delta_order, values, scale))
+    t_s = state.column("t_s")[:, 0]
+    for start in range(0, state.n, STATE_BLOCK_TICKS):
+        stop = min(start + STATE_BLOCK_TICKS, state.n)
+        block = StateColumns(n=stop - start)
+        for name, dtype, width, order, values, scale in stored:
+            block.columns.add(name=name, dtype=np.dtype(dtype).str, width=width, delta_order=order,
+                              data=encode_column(values[start:stop], dtype, order), counts_per_unit=scale)
+        t0 = _ns(float(t_s[start]))
+        w.write_message(TOPIC_STATE, block, log_time=t0, publish_time=t0)
 
 
 def _write_transforms(w: Writer, body_poses: BodyPoses) -> None:
-    messages = encode_frame_transforms(body_poses.t_s, "world", body_poses.names, body_poses.p_world_m,
-                                       body_poses.quat_wxyz)
+    """/tf for viewers, its values rounded to float32 (0.1 um, 1e-7 rad: below anything drawn), which
+    halves what the channel takes compressed; the 1 kHz state keeps the poses the analysis uses."""
+    as_float32 = [np.asarray(a, dtype=np.float32).astype(np.float64) for a in (body_poses.p_world_m, body_poses.quat_wxyz)]
+    messages = encode_frame_transforms(body_poses.t_s, "world", body_poses.names, *as_float32)
     for t_s, data in zip(body_poses.t_s, messages):
         w.write_message(TOPIC_TF, encoded(FrameTransforms, data), log_time=_ns(t_s), publish_time=_ns(t_s))
+
+
+_POINT_FIELDS = [PackedElementField(name=n, offset=o, type=t) for n, o, t in (
+    ("x", 0, PackedElementField.FLOAT32), ("y", 4, PackedElementField.FLOAT32), ("z", 8, PackedElementField.FLOAT32),
+    ("red", 12, PackedElementField.UINT8), ("green", 13, PackedElementField.UINT8), ("blue", 14, PackedElementField.UINT8),
+    ("alpha", 15, PackedElementField.UINT8))]
+
+
+def _identity_pose(pose) -> None:
+    pose.position.SetInParent()  # explicit zeros (readers reject a missing sub-message)
+    pose.orientation.w = 1.0
+
+
+def _set_pose(pose, p_m: np.ndarray, quat_wxyz: np.ndarray) -> None:
+    pose.position.x, pose.position.y, pose.position.z = (float(v) for v in p_m)
+    pose.orientation.w, pose.orientation.x, pose.orientation.y, pose.orientation.z = (float(v) for v in quat_wxyz)
+
+
+def _set_color(color, rgba: np.ndarray) -> None:
+    color.r, color.g, color.b, color.a = (float(v) for v in rgba)
+
+
+def _write_body_geometry(w: Writer, shapes: list[GeomShape]) -> None:
+    """Each body's surface as a coloured point cloud in its own frame (rerun draws these; /tf moves
+    them), and all bodies as one SceneUpdate of primitives (Foxglove's 3D panel; meshes are left
+    out there: the face masks' thousands of triangles would be most of the file)."""
+    scene = SceneUpdate()
+    for body in dict.fromkeys(s.body for s in shapes):
+        mine = [s for s in shapes if s.body == body]
+        points = [surface_points_body_m(s) for s in mine]
+        data = np.zeros(sum(len(p) for p in points), dtype=[("p", "<f4", 3), ("rgba", "u1", 4)])
+        data["p"] = np.concatenate(points)
+        data["rgba"] = np.concatenate([np.tile(np.round(255 * s.rgba).astype(np.uint8), (len(p), 1))
+                                       for s, p in zip(mine, points)])
+        cloud = PointCloud(timestamp=_ts(0.0), frame_id=body, point_stride=16, data=data.tobytes(), fields=_POINT_FIELDS)
+        _identity_pose(cloud.pose)
+        w.write_message(f"{TOPIC_BODIES}/{body}", cloud, log_time=0, publish_time=0)
+        entity = scene.entities.add(timestamp=_ts(0.0), frame_id=body, id=body, frame_locked=True)
+        for s in mine:
+            _add_primitives(entity, s)
+    w.write_message(TOPIC_SCENE, scene, log_time=0, publish_time=0)
+
+
+def _add_primitives(entity, s: GeomShape) -> None:
+    """A geom as Foxglove primitives in its body's frame (sizes are full extents there)."""
+    if s.kind == "box":
+        cube = entity.cubes.add()
+        _set_pose(cube.pose, s.p_body_m, s.quat_body_wxyz)
+        cube.size.x, cube.size.y, cube.size.z = (2 * float(v) for v in s.size)
+        _set_color(cube.color, s.rgba)
+    elif s.kind in ("sphere", "ellipsoid"):
+        sphere = entity.spheres.add()
+        _set_pose(sphere.pose, s.p_body_m, s.quat_body_wxyz)
+        half = s.size if s.kind == "ellipsoid" else np.repeat(s.size[0], 3)
+        sphere.size.x, sphere.size.y, sphere.size.z = (2 * float(v) for v in half)
+        _set_color(sphere.color, s.rgba)
+    elif s.kind in ("cylinder", "capsule"):
+        cylinder = entity.cylinders.add(bottom_scale=1.0, top_scale=1.0)
+        _set_pose(cylinder.pose, s.p_body_m, s.quat_body_wxyz)
+        cylinder.size.x = cylinder.size.y = 2 * float(s.size[0])
+        cylinder.size.z = 2 * float(s.size[1])
+        _set_color(cylinder.color, s.rgba)
+        if s.kind == "capsule":  # the two half spheres, as spheres at the ends of the axis
+            axis = Rotation.from_quat(s.quat_body_wxyz, scalar_first=True).as_matrix()[:, 2]
+            for sign in (-1.0, 1.0):
+                end = entity.spheres.add()
+                _set_pose(end.pose, s.p_body_m + sign * s.size[1] * axis, s.quat_body_wxyz)
+                end.size.x = end.size.y = end.size.z = 2 * float(s.size[0])
+                _set_color(end.color, s.rgba)
 
 
 def _jsonable(value):
@@ -240,8 +388,7 @@ def _write_perception(w: Writer, rec: dict) -> None:
         pts_world = pts @ T[:3, :3].T + T[:3, 3] if T is not None else pts
         cloud = PointCloud(timestamp=_ts(rec["t_s"]), frame_id="world" if T is not None else "fork_tip",
                            point_stride=12, data=pts_world.astype("<f4").tobytes())
-        cloud.pose.position.SetInParent()  # an explicit zero translation (readers reject a missing one)
-        cloud.pose.orientation.w = 1.0
+        _identity_pose(cloud.pose)
         for i, axis in enumerate("xyz"):
             cloud.fields.append(PackedElementField(name=axis, offset=4 * i, type=PackedElementField.FLOAT32))
         w.write_message(TOPIC_SCAN_POINTS, cloud, log_time=t_ns, publish_time=t_ns)
@@ -249,3 +396,36 @@ def _write_perception(w: Writer, rec: dict) -> None:
         w.write_json(TOPIC_SCAN_RESULT, "bitelab.ScanResult", summary, t_ns)
     else:
         w.write_json(TOPIC_FACE, "bitelab.FaceDetection", summary, t_ns)
+
+
+def export_trial(src: Path, dst: Path) -> None:
+    """A self-contained copy of a trial file: the attachments it keeps in its study's assets/ folder
+    carried inside again, everything else record for record (written atomically, CRCs on)."""
+    from mcap.reader import make_reader
+
+    src, dst = Path(src), Path(dst)
+    info = read_trial_info(src)
+    assets = read_assets(info)
+    with open(src, "rb") as f:
+        reader = make_reader(f, validate_crcs=True)
+        summary = reader.get_summary()
+        metadata = [(m.name, dict(m.metadata)) for m in reader.iter_metadata() if m.name != ASSETS_RECORD]
+        attachments = [(a.name, a.media_type, bytes(a.data)) for a in reader.iter_attachments()]
+        messages = [(channel.id, bytes(m.data), m.log_time, m.publish_time, m.sequence)
+                    for _, channel, m in reader.iter_messages(log_time_order=False)]
+    tmp = partial_path(dst)
+    try:
+        with open(tmp, "wb") as f:
+            w = Writer(f)
+            channel_ids = w.copy_channels(summary)
+            for name, record in metadata:
+                w.add_metadata(name, record)
+            for name, media_type, data in attachments + [(n, _media_type(n), d) for n, d in assets.items()]:
+                w.add_attachment(name=name, media_type=media_type, data=data)
+            for cid, data, log_time, publish_time, sequence in messages:
+                w.add_raw_message(channel_ids[cid], data, log_time, publish_time, sequence)
+            w.finish()
+        os.replace(tmp, dst)
+    except BaseException:
+        tmp.unlink(missing_ok=True)
+        raise

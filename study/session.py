@@ -5,6 +5,8 @@ Folder layout of a study (DIR):
 
     DIR/study.toml                       the protocol used (resolved), seed, participant mode and
                                          ids; marks DIR as a study (written first, atomically)
+    DIR/methods.toml                     the methods the study adds to data/methods.toml (`--methods`),
+                                         if any; written before study.toml
     DIR/P01/journal.jsonl                write-ahead log: one JSON line per finished trial and per
                                          answered question, appended and fsync'ed as they happen
     DIR/P01/session.mcap                 the participant's session (metadata, plan, trials, answers,
@@ -70,8 +72,11 @@ from study.protocol import (HEAD_MOVEMENT_SCALE, PlannedTrial, Protocol, Protoco
                             ParticipantPlan, check_participant_id, check_participant_ids, make_plan, participant_plan,
                             protocol_from_tables)
 from study.questionnaire import Observation
+from study.log_reader import asset_sha256
+from study.recorder import store_asset, write_atomic
 
 STUDY_FILE = "study.toml"
+ADDED_METHODS_FILE = "methods.toml"  # methods a study adds to data/methods.toml
 SESSION_FILE = "session.mcap"
 JOURNAL_FILE = "journal.jsonl"
 TRIALS_DIR = "trials"
@@ -150,6 +155,12 @@ class Study:
         self._index_of(pid)
         return self.root / pid
 
+    @property
+    def assets_dir(self) -> Path:
+        """What every trial file of the study would carry alike (the scenes, the face texture), kept
+        once by content hash; the trial files name them (docs/log-format.md)."""
+        return self.root / "assets"
+
 
 def data_digests() -> dict[str, str]:
     out = {}
@@ -164,25 +175,56 @@ def is_study(root: Path) -> bool:
     return (Path(root) / STUDY_FILE).exists()
 
 
+def study_methods(root: Path, extra: Sequence[Path] = ()) -> dict:
+    """data/methods.toml's methods, those the study at `root` added (DIR/methods.toml, from
+    `bitelab study run --methods`) and those of `extra` files: name -> MethodConfig."""
+    from controller.config import load_methods
+
+    added = Path(root) / ADDED_METHODS_FILE
+    return load_methods(extra=([added] if added.exists() else []) + [Path(p) for p in extra])
+
+
+def _added_methods_text(files: Sequence[Path]) -> str:
+    """The methods `files` add to data/methods.toml as one TOML text, each file's leading comments
+    (where a tuned method says where it came from) kept above its tables."""
+    from controller.config import load_methods
+
+    known = set(load_methods())
+    parts = ["# Methods this study adds to data/methods.toml (`bitelab study run --methods`); `bitelab study\n"
+             "# resume` reads them from here, so the study does not depend on the files it was given.\n"]
+    for file in files:
+        lines = [line for line in Path(file).read_text().splitlines() if line.strip()]
+        comments = lines[:next((i for i, line in enumerate(lines) if not line.startswith("#")), len(lines))]
+        added = {n: m.to_table() for n, m in load_methods(extra=[file]).items() if n not in known}
+        parts.append("\n".join([f"# from {file}:", *comments, tomli_w.dumps({"method": added})]))
+    return "\n".join(parts)
+
+
 def create_study(root: Path, protocol: Protocol, seed: int, *, mode: str = "virtual",
-                 participant_ids: Sequence[str] | None = None) -> Study:
-    """Write DIR/study.toml (atomically) for a new study; DIR must not hold a study."""
+                 participant_ids: Sequence[str] | None = None, methods_files: Sequence[Path] = ()) -> Study:
+    """Write DIR/study.toml (atomically) for a new study; DIR must not hold a study. `methods_files`:
+    methods TOMLs whose [method.NAME] tables the study adds (copied to DIR/methods.toml first)."""
     root = Path(root)
     if mode not in MODES:
         raise StudyError(f"participant mode {mode!r} is not allowed; use one of {list(MODES)}")
     if is_study(root):
         raise StudyError(f"{root} already holds a study ({STUDY_FILE}); continue it with `bitelab study resume`")
     plan = make_plan(protocol, seed, participant_ids)  # validates seed and ids before anything is written
+    unknown = sorted(set(protocol.methods) - set(study_methods(root, methods_files)))
+    if unknown:
+        raise StudyError(f"the protocol's methods {unknown} are neither in data/methods.toml nor in a --methods file")
     study = Study(root, protocol, seed, mode, tuple(p.participant for p in plan.participants), version("bitelab"),
                   data_digests())
     root.mkdir(parents=True, exist_ok=True)
+    if methods_files:
+        write_atomic(root / ADDED_METHODS_FILE, _added_methods_text(methods_files).encode())
     tables = protocol.to_tables()
     tables["run"] = {"seed": seed, "participant_mode": mode, "participant_ids": list(study.participant_ids),
                      "software_version": study.software_version, "data_sha256": study.data_sha256}
     header = ("# A bitelab study folder: the protocol this study runs (data/study.toml as resolved when it\n"
               "# began, with the command line's overrides), its seed and participants. `bitelab study resume`\n"
               "# reads it; editing it changes the plan of trials already recorded, so do not.\n")
-    _write_atomic(root / STUDY_FILE, (header + tomli_w.dumps(tables)).encode())
+    write_atomic(root / STUDY_FILE, (header + tomli_w.dumps(tables)).encode())
     return study
 
 
@@ -194,11 +236,10 @@ def open_study(root: Path) -> Study:
         raise StudyError(f"{root} is not a folder; give the folder `bitelab study run --out` created")
     if not path.exists():
         raise StudyError(f"{root} holds no study ({STUDY_FILE} is missing); start one with `bitelab study run`")
-    from controller.config import load_methods
     from sim.food import load_foods
 
     tables = load_toml(path)
-    protocol = protocol_from_tables(tables, methods_available=list(load_methods()),
+    protocol = protocol_from_tables(tables, methods_available=list(study_methods(root)),
                                     foods_available=list(load_foods()), where=str(path))
     run = tables.get("run")
     if not isinstance(run, dict) or sorted(run) != sorted(_RUN_KEYS):
@@ -218,15 +259,6 @@ def open_study(root: Path) -> Study:
                  dict(run["data_sha256"]), tuple(warnings))
 
 
-def _write_atomic(path: Path, data: bytes) -> None:
-    tmp = path.with_name(f".{path.name}.partial")
-    with open(tmp, "wb") as f:
-        f.write(data)
-        f.flush()
-        os.fsync(f.fileno())
-    os.replace(tmp, path)
-
-
 def _aside_name(path: Path) -> Path:
     target = path.with_name(path.name + ".corrupt")
     n = 0
@@ -243,6 +275,27 @@ def move_aside(path: Path) -> Path:
     return target
 
 
+def prepare_assets(study: Study) -> list[Path]:
+    """Make the study's assets/ whole before its trials run or are checked: a file whose content
+    no longer matches the hash in its name is moved aside (NAME.corrupt), and the assets of the
+    protocol's foods are written where missing (they are the same bytes every time). Returns what
+    was moved aside."""
+    from sim.food import load_foods
+    from study.trial import shared_assets
+
+    moved = []
+    if study.assets_dir.is_dir():
+        for path in sorted(study.assets_dir.iterdir()):
+            digest = asset_sha256(path.name)
+            if digest and path.is_file() and hashlib.sha256(path.read_bytes()).hexdigest() != digest:
+                moved.append(move_aside(path))
+    foods = load_foods()
+    for food in study.protocol.foods:
+        for name, data in shared_assets(foods[food]).items():
+            store_asset(study.assets_dir, name, data)
+    return moved
+
+
 # ----------------------------------------------------------------------------------- journal
 class Journal:
     """Append-only JSON lines; a torn last line (a kill mid-write) is moved aside on open."""
@@ -255,9 +308,9 @@ class Journal:
         raw = self.path.read_bytes()
         good, _, tail = raw.rpartition(b"\n")
         if tail:  # no newline at the end: the last write did not finish; keep its bytes aside
-            _write_atomic(_aside_name(self.path), tail)
+            write_atomic(_aside_name(self.path), tail)
             raw = good + b"\n" if good else b""
-            _write_atomic(self.path, raw)
+            write_atomic(self.path, raw)
         for n, line in enumerate(raw.splitlines(), start=1):
             try:
                 record = json.loads(line)
@@ -279,7 +332,7 @@ class Journal:
 
 # -------------------------------------------------------------------------------- trial files
 def inspect_trial_file(path: Path) -> tuple[str, dict | None]:
-    """("missing" | "corrupt" | "valid", {"spec", "outcome"} metadata of a valid file)."""
+    """("missing" | "corrupt" | "valid", {"spec", "method", "outcome"} metadata of a valid file)."""
     from mcap.reader import make_reader
 
     from study.log_reader import LogFileError, verify_log
@@ -300,7 +353,7 @@ def inspect_trial_file(path: Path) -> tuple[str, dict | None]:
                 pass
         trial = {k: json.loads(v) for k, v in meta["bitelab.trial"].items()}
         outcome = {k: json.loads(v) for k, v in meta["bitelab.outcome"].items()}
-        return "valid", {"spec": trial["spec"], "outcome": outcome}
+        return "valid", {"spec": trial["spec"], "method": trial.get("method"), "outcome": outcome}
     except Exception:  # noqa: BLE001 - any failure to read it back means the file is not usable
         return "corrupt", None
 
@@ -454,9 +507,9 @@ def _check_journal(journal: Journal, pplan: ParticipantPlan) -> None:
         last = position[key]
 
 
-def _stale_temporaries(pdir: Path) -> None:
+def remove_stale_temporaries(*folders: Path) -> None:
     """Temporary files of writes a kill interrupted: never complete, never anyone's data."""
-    for folder in (pdir, pdir / TRIALS_DIR):
+    for folder in folders:
         if folder.is_dir():
             for tmp in folder.glob(".*.partial"):
                 tmp.unlink()
@@ -508,18 +561,21 @@ class AnswersDone:
 
 
 def participant_steps(pplan: ParticipantPlan, records: Sequence[dict], on_disk: dict[int, dict], *,
-                      participant: Participant, confirm: ConfirmFn = confirm_all,
-                      trial_path: Callable[[PlannedTrial], Path | None] = lambda pt: None):
+                      participant: Participant, methods: dict, confirm: ConfirmFn = confirm_all,
+                      trial_path: Callable[[PlannedTrial], Path | None] = lambda pt: None,
+                      assets_dir: Path | None = None):
     """One participant's session from where its journal `records` end, touching no study file: yields a
     TrialDone per trial (run, or adopted from `on_disk`, the sound files' metadata) and an AnswersDone
-    per questionnaire with answers to give. A trial runs into `trial_path(pt)`, or, for None, into a
-    temporary file whose bytes the TrialDone carries. Trust and the session clock carry over from the
-    records, so a continued session is the one a straight run would have had."""
-    from controller.config import load_controller_params, load_methods
+    per questionnaire with answers to give. A trial runs into `trial_path(pt)` (keeping the shared
+    attachments in `assets_dir`), or, for None, into a temporary file (and assets folder) whose bytes
+    the TrialDone carries: the file names its assets by hash, so its bytes are the same. `methods`: the
+    study's (study_methods). Trust and the session clock carry over from the records, so a continued
+    session is the one a straight run would have had."""
+    from controller.config import load_controller_params
     from sim.food import load_foods
     from study.trial import run_trial
 
-    methods, foods, params = load_methods(), load_foods(), load_controller_params()
+    foods, params = load_foods(), load_controller_params()
     recorded = {r["trial_index"]: r for r in records if r["kind"] == "trial"}
     answered = {r["question"]: r for r in records if r["kind"] == "answer"}
     labels = pplan.sorted_labels
@@ -550,7 +606,7 @@ def participant_steps(pplan: ParticipantPlan, records: Sequence[dict], on_disk: 
             new = True
         elif meta is None:
             participant.before_trial(pt.label, pt.food, pt.index, n_trials, pt.extra)
-            result, data = _run_into(run_trial, trial_spec(pplan, pt), trial_path(pt), pt.file_name,
+            result, data = _run_into(run_trial, trial_spec(pplan, pt), trial_path(pt), pt.file_name, assets_dir,
                                      confirm=lambda stage, _pt=pt: confirm(stage, _pt), methods=methods,
                                      foods=foods, params=params, trust=trust)
             ran = True
@@ -573,14 +629,16 @@ def participant_steps(pplan: ParticipantPlan, records: Sequence[dict], on_disk: 
         yield TrialDone(record, new, ran, data)
 
 
-def _run_into(run_trial, spec, path: Path | None, name: str, **kwargs) -> tuple[Any, bytes | None]:
-    """Run a trial into `path`; without one, into a temporary folder, and return the file's bytes too."""
+def _run_into(run_trial, spec, path: Path | None, name: str, assets_dir: Path | None,
+              **kwargs) -> tuple[Any, bytes | None]:
+    """Run a trial into `path`; without one, into a temporary folder (its assets too), and return the
+    file's bytes."""
     if path is not None:
-        return run_trial(spec, path, **kwargs), None
+        return run_trial(spec, path, assets_dir=assets_dir, **kwargs), None
     import tempfile
 
     with tempfile.TemporaryDirectory(prefix="bitelab-trial-") as tmp:
-        result = run_trial(spec, Path(tmp) / name, **kwargs)
+        result = run_trial(spec, Path(tmp) / name, assets_dir=Path(tmp) / "assets", **kwargs)
         return result, (Path(tmp) / name).read_bytes()
 
 
@@ -593,7 +651,7 @@ class SessionWriter:
         self.pdir = study.participant_dir(pid)
         self.pplan = study.participant_plan(pid)
         (self.pdir / TRIALS_DIR).mkdir(parents=True, exist_ok=True)
-        _stale_temporaries(self.pdir)
+        remove_stale_temporaries(self.pdir, self.pdir / TRIALS_DIR)
         self.journal = Journal(self.pdir / JOURNAL_FILE)
         _check_journal(self.journal, self.pplan)
         self.emit = on_event or (lambda event: None)
@@ -617,7 +675,7 @@ class SessionWriter:
             return
         path = self.pdir / step.record["file"]
         if step.data is not None:
-            _write_atomic(path, step.data)
+            write_atomic(path, step.data)
         if step.new:
             self.journal.append(step.record)
         self.trials_run += step.ran
@@ -649,9 +707,10 @@ def run_participant(study: Study, pid: str, *, confirm: ConfirmFn = confirm_all,
     pdir = writer.pdir
     try:
         writer.save()
-        for step in participant_steps(pplan, writer.journal.records, writer.files(),
-                                      participant=participant, confirm=confirm,
-                                      trial_path=lambda pt: pdir / TRIALS_DIR / pt.file_name):
+        for step in participant_steps(pplan, writer.journal.records, writer.files(), participant=participant,
+                                      methods=study_methods(study.root), confirm=confirm,
+                                      trial_path=lambda pt: pdir / TRIALS_DIR / pt.file_name,
+                                      assets_dir=study.assets_dir):
             writer.accept(step)
     finally:
         status = writer.save()
@@ -710,6 +769,8 @@ def run_study(study: Study, participants: Sequence[str] | None = None, *, jobs: 
     for pid in pids:
         study.participant_dir(pid)
     emit = on_event or (lambda event: None)
+    for path in prepare_assets(study):  # before any worker runs, so that none of them writes an asset
+        emit({"event": "asset_moved_aside", "path": str(path)})
     if jobs < 1:
         raise ValueError(f"jobs={jobs} must be >= 1")
     if jobs == 1 or len(pids) <= 1:
