@@ -17,7 +17,7 @@ console = Console()
 
 def fail(message: str) -> None:
     """Bad input: say what and what is allowed, exit with code 2."""
-    console.print(f"[bold red]error:[/] {escape(message)}")  # (messages quote TOML tables: [method.NAME])
+    console.print(f"[bold red]error:[/] {escape(message)}")  # (messages quote TOML tables, [method.NAME], and '.[ray]')
     raise typer.Exit(code=2)
 
 
