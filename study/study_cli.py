@@ -214,8 +214,9 @@ def _execute(study, pids: list[str], *, jobs: int, yes: bool, view: bool = False
     done_trials = {(pid, index) for pid, (indices, _) in counts.items() for index in indices}
     done, total = len(done_trials), sum(n for _, n in counts.values())
     human = study.mode == "human"
+    cluster = address or os.environ.get("RAY_ADDRESS")
     where = f"{jobs} job(s)" if executor == "process" else \
-        f"on Ray ({f'cluster {address}' if address or os.environ.get('RAY_ADDRESS') else f'local, {jobs} CPU(s)'})"
+        f"on Ray ({f'cluster {cluster}' if cluster else f'local, {jobs} CPU(s)'})"
     console.print(f"study {study.root}: {len(pids)} participant(s), {total} trials ({total - done} to run), "
                   f"seed {study.seed}, {study.mode} participants, {where}", highlight=False)
 
