@@ -17,9 +17,7 @@ from pathlib import Path
 import zstandard
 from mcap.reader import make_reader
 
-from study.log.reader import read_state
-from study.log.schema import DERIVED_STATE_FIELDS, STATE_BLOCK_TICKS, STATE_CODING, STATE_DTYPES, STATE_FIELDS
-from study.log.state_coding import encode_column
+from study.log.schema import TOPIC_STATE, decoder_factories
 
 
 def trial_files(paths: list[Path]) -> list[Path]:
@@ -42,17 +40,15 @@ def topic_sizes(path: Path) -> dict[str, int]:
 
 
 def state_field_sizes(path: Path) -> dict[str, int]:
-    """Each stored state field as its StateColumns bytes, compressed alone."""
-    state, zstd = read_state(path), zstandard.ZstdCompressor(level=3)
-    n = len(state["t_s"])
-    out = {}
-    for name, typ, _, _ in STATE_FIELDS:
-        if name in DERIVED_STATE_FIELDS:
-            continue
-        coded = b"".join(encode_column(state[name][i:i + STATE_BLOCK_TICKS], STATE_DTYPES[typ], STATE_CODING[name].delta_order)
-                         for i in range(0, n, STATE_BLOCK_TICKS))
-        out[name] = len(zstd.compress(coded))
-    return out
+    """Each stored state field's column bytes, as the file holds them, compressed alone."""
+    parts = collections.defaultdict(list)
+    with open(path, "rb") as f:
+        for _, _, _, block in make_reader(f, decoder_factories=decoder_factories()).iter_decoded_messages(
+                topics=[TOPIC_STATE]):
+            for column in block.columns:
+                parts[column.name].append(column.data)
+    zstd = zstandard.ZstdCompressor(level=3)
+    return {name: len(zstd.compress(b"".join(data))) for name, data in parts.items()}
 
 
 def main() -> None:

@@ -2,10 +2,12 @@
 study.trial.closed_loop), with an on-disk cache that cannot go stale.
 
 numba's `cache=True` keys a function's cached machine code on its own source file only: a kernel
-that calls a kernel of another module, or reads another module's layout constants, would keep
+that calls a kernel of another module, or has another module's constants frozen into it (the
+log row's column offsets from study.log.schema, the controller's refresh period), would keep
 running the old code after that module changed. So the cache lives in a folder named after the
-hash of every kernel module's source (`kernel_sources_sha256`), under NUMBA_CACHE_DIR if it is
-set, else ~/.cache/bitelab/numba: any edit to any kernel module starts a fresh cache.
+hash of every source file of sim/, controller/, study/ and data/ (`kernel_sources_sha256`),
+under NUMBA_CACHE_DIR if it is set, else ~/.cache/bitelab/numba: any edit there starts a fresh
+cache (the kernels compile again, ~15-20 s), never a stale one.
 """
 
 from __future__ import annotations
@@ -16,18 +18,16 @@ from pathlib import Path
 
 import numba
 
-PACKAGES = ("sim", "controller", "study")  # where bitelab's kernels are, beside this data package
+PACKAGES = ("sim", "controller", "study", "data")  # the kernels and every module whose constants they freeze
 _ROOT = Path(__file__).resolve().parent.parent
 
 
 def kernel_sources_sha256(root: Path = _ROOT) -> str:
-    """sha256 over the paths and contents of the modules of PACKAGES that compile with numba."""
+    """sha256 over the paths and contents of every .py file of PACKAGES."""
     digest = hashlib.sha256()
     for package in PACKAGES:
         for path in sorted((root / package).rglob("*.py")):
-            text = path.read_bytes()
-            if b"njit" in text:
-                digest.update(str(path.relative_to(root)).encode() + b"\0" + text + b"\0")
+            digest.update(str(path.relative_to(root)).encode() + b"\0" + path.read_bytes() + b"\0")
     return digest.hexdigest()
 
 

@@ -1,1 +1,2 @@
-"""The experiment: CLI, protocol, session runner, trial loop, questionnaires, MCAP recorder."""
+"""The experiment, in five rooms: cli (the commands), log (the MCAP format), trial (one trial),
+session (a study), tools (replay, inspection)."""

@@ -45,3 +45,20 @@ def test_an_upward_import_breaks_the_layers(tree, module, upward):
     assert result.returncode != 0 and "BROKEN" in result.stdout, result.stdout
     imported = upward.split()[1]
     assert imported in result.stdout, result.stdout
+
+
+def test_the_kernel_cache_key_changes_with_any_module_whose_constants_a_kernel_freezes(tree):
+    """numba keys a cached kernel on its own file; bitelab_data.jit keys the cache folder on every
+    source of the packages, so a changed log column width (frozen into the tick's row writer)
+    compiles afresh instead of running the old offsets."""
+    from bitelab_data.jit import kernel_sources_sha256
+
+    (tree / "data").symlink_to(tree / "bitelab_data")
+    before = kernel_sources_sha256(tree)
+    schema = tree / "study" / "log" / "schema.py"
+    schema.write_text(schema.read_text().replace('("kP", "float", 3,', '("kP", "float", 6,'))
+    assert kernel_sources_sha256(tree) != before
+    refresh = tree / "controller" / "feeding_controller.py"
+    changed = kernel_sources_sha256(tree)
+    refresh.write_text(refresh.read_text() + "\n# an edit\n")
+    assert kernel_sources_sha256(tree) != changed

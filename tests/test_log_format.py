@@ -159,6 +159,11 @@ def test_a_real_trial_round_trips_every_stored_field_exactly(tmp_path, monkeypat
         if name not in DERIVED_STATE_FIELDS:
             assert state[name].dtype == buf.column(name).dtype and state[name].tobytes() == buf.column(name).tobytes(), name
     assert len(np.unique(state["ft_bias"], axis=0)) >= 3  # tares happened, so the bias lag is exercised
+    with open(path, "rb") as f:  # the F/T reading is in the file as the sensor's whole counts
+        block = next(m for _, _, _, m in make_reader(f, decoder_factories=decoder_factories())
+                     .iter_decoded_messages(topics=[TOPIC_STATE]))
+    ft = next(c for c in block.columns if c.name == "ft_raw")
+    assert ft.dtype == "<i4" and list(ft.counts_per_unit) == [16.0] * 3 + [752.0] * 3
     assert_derived_fields_within_float32_rounding(state, buf)
 
 
@@ -275,8 +280,8 @@ def test_rerun_decodes_transforms_and_images_on_its_own(trial_file, tmp_path):
                              capture_output=True, text=True)
     assert convert.returncode == 0, convert.stderr
     assert "1970-01-01" in table  # (as Unix time, which the plain conversion assumes)
-    assert "1970-01-01" not in subprocess.run([RERUN, "rrd", "print", "-vvv", str(seconds)], capture_output=True,
-                                              text=True).stdout
+    printed = subprocess.run([RERUN, "rrd", "print", "-vvv", str(seconds)], capture_output=True, text=True)
+    assert printed.returncode == 0 and "/bodies/food" in printed.stdout and "1970-01-01" not in printed.stdout
 
 
 # ------------------------------------------------------------------------------------------- bad files
@@ -447,12 +452,15 @@ def assert_derived_fields_within_float32_rounding(state: dict, buf: StateBuffer)
                                atol=4 * eps * float(scale.max()))
 
 
-@pytest.mark.parametrize("dtype", ["<f4", "<f8", "<u4"])
+@pytest.mark.parametrize("dtype", ["<f4", "<f8", "<u4", "<i4"])
 @pytest.mark.parametrize("order", [0, 1, 2])
 def test_a_column_round_trips_every_bit(dtype, order):
     rng = np.random.default_rng(order)
     if dtype == "<u4":
         values = rng.integers(0, 2**32, (500, 3), dtype=np.uint64).astype(dtype)
+    elif dtype == "<i4":  # a sensor's counts, with the extremes
+        values = rng.integers(-2**31, 2**31, (500, 3), dtype=np.int64).astype(dtype)
+        values[7] = [-2**31, 2**31 - 1, 0]
     else:
         values = np.cumsum(rng.normal(0, 1e-3, (500, 3)), axis=0).astype(dtype)
         values[7] = [np.nan, -0.0, np.inf]
@@ -463,6 +471,40 @@ def test_a_column_round_trips_every_bit(dtype, order):
     assert back.dtype == np.dtype(dtype) and back.tobytes() == values.tobytes()
     with pytest.raises(ValueError, match="not a whole number"):
         decode_column(data[:-1], dtype, 3, order)
+    with pytest.raises(ValueError, match="is not one of"):
+        decode_column(data, "<u2", 3, order)
+    with pytest.raises(ValueError, match="is not one of"):
+        decode_column(data, dtype, 3, 3)
+
+
+@pytest.mark.parametrize("damage", ["width", "dtype", "repeated", "counts"])
+def test_a_column_that_does_not_fit_its_field_is_refused(tmp_path, damage):
+    from study.log.schema import StateColumns
+
+    block = StateColumns(n=2)
+    for name, typ, width, _ in STATE_FIELDS:
+        if name in DERIVED_STATE_FIELDS:
+            continue
+        dtype = STATE_DTYPES[typ]
+        block.columns.add(name=name, dtype=dtype, width=width, delta_order=1,
+                          data=encode_column(np.zeros((2, width), dtype=dtype), dtype, 1))
+    q = next(c for c in block.columns if c.name == "q_rad")
+    if damage == "width":
+        q.width, q.data = 6, encode_column(np.zeros((2, 6), dtype="<f4"), "<f4", 1)
+    elif damage == "dtype":
+        q.dtype, q.data = "<f8", encode_column(np.zeros((2, 7)), "<f8", 1)
+    elif damage == "repeated":
+        block.columns.append(q)
+    else:
+        q.counts_per_unit.append(16.0)
+    path = tmp_path / "bad.mcap"
+    with open(path, "wb") as f:
+        w = Writer(f)
+        w.add_metadata("bitelab.trial", {k: json.dumps(v) for k, v in {**_trial_record(), "schema_version": "3"}.items()})
+        w.write_message(TOPIC_STATE, block, log_time=0, publish_time=0)
+        w.finish()
+    with pytest.raises(LogFileError, match=r"bad\.mcap: /controller/state block 0 is corrupt: column 'q_rad'"):
+        read_state(path)
 
 
 def test_smooth_signals_shrink_under_the_coding():

@@ -25,7 +25,7 @@ import numpy as np
 from scipy.spatial.transform import Rotation
 
 from controller.wrench_estimation import external_wrench_world
-from study.log.schema import (DERIVED_STATE_FIELDS, LEGACY_STATE_FIELDS, SCHEMA_VERSION, STATE_DTYPES, STATE_FIELDS,
+from study.log.schema import (DERIVED_STATE_FIELDS, LEGACY_STATE_FIELDS, SCHEMA_VERSION, STATE_DTYPES, STATE_FIELDS, STATE_WIDTHS,
                               TOPIC_EVENT_FIELDS, TOPIC_EVENTS, TOPIC_OUTCOME, TOPIC_PLAN, TOPIC_STATE, TOPIC_TF,
                               decoder_factories)
 from study.log.state_coding import decode_column
@@ -408,6 +408,14 @@ def columns_from_state_columns(blocks: list, path: Path | str = "<memory>") -> d
         for c in b.columns:
             if c.name not in parts:
                 continue  # a field this reader does not know (a newer writer's): left out
+            counted = len(c.counts_per_unit) > 0
+            expected = "<i4" if counted else dtypes[c.name]
+            if c.name in seen or int(c.width) != STATE_WIDTHS[c.name] or c.dtype != expected or \
+                    (counted and len(c.counts_per_unit) != STATE_WIDTHS[c.name]):
+                raise LogFileError(path, f"{TOPIC_STATE} block {i} is corrupt: column {c.name!r} (width {c.width}, "
+                                         f"dtype {c.dtype!r}, {len(c.counts_per_unit)} counts_per_unit"
+                                         f"{', repeated' if c.name in seen else ''}) is not width "
+                                         f"{STATE_WIDTHS[c.name]} of {expected!r}")
             try:
                 values = decode_column(c.data, c.dtype, int(c.width), int(c.delta_order))
                 if len(c.counts_per_unit):  # a sensor's counts: back to its unit, at the field's precision

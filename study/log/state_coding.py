@@ -16,6 +16,7 @@ import numpy as np
 
 _SIGNED = {4: np.int32, 8: np.int64}  # (an int32 column, a sensor's counts, is coded like uint32)
 _UNSIGNED = {4: np.uint32, 8: np.uint64}
+CODED_DTYPES = ("<f4", "<f8", "<u4", "<i4")
 
 
 def encode_column(values: np.ndarray, dtype: str, delta_order: int) -> bytes:
@@ -31,7 +32,9 @@ def encode_column(values: np.ndarray, dtype: str, delta_order: int) -> bytes:
 
 
 def decode_column(data: bytes, dtype: str, width: int, delta_order: int) -> np.ndarray:
-    """The column's bytes back to (m, width) samples of `dtype`."""
+    """The column's bytes back to (m, width) samples of `dtype`; ValueError for anything else."""
+    if dtype not in CODED_DTYPES or delta_order not in (0, 1, 2):
+        raise ValueError(f"dtype {dtype!r} / delta_order {delta_order} is not one of {CODED_DTYPES} / 0, 1, 2")
     k = np.dtype(dtype).itemsize
     if width <= 0 or len(data) % (width * k):
         raise ValueError(f"{len(data)} bytes are not a whole number of {width} x {k}-byte samples")

@@ -29,7 +29,7 @@ from mcap_protobuf.schema import register_schema
 from scipy.spatial.transform import Rotation
 
 from sim.body_geometry import GeomShape, surface_points_body_m
-from study.log.reader import ASSETS_RECORD, asset_file_name, read_assets, read_trial_info
+from study.log.reader import ASSETS_RECORD, asset_file_name, read_assets, read_trial_info, verify_log
 from study.log.schema import (DERIVED_STATE_FIELDS, STATE_BLOCK_TICKS, STATE_CODING, STATE_DTYPES, STATE_FIELDS, TOPIC_BODIES, TOPIC_SCENE,
                               TOPIC_EVENT_FIELDS, TOPIC_EVENTS, TOPIC_FACE, TOPIC_OUTCOME, TOPIC_PLAN, TOPIC_SCAN_IMAGE,
                               TOPIC_SCAN_POINTS, TOPIC_SCAN_RESULT, TOPIC_STATE, TOPIC_TF, TOPIC_WRIST_IMAGE, StateColumns)
@@ -230,6 +230,8 @@ def write_trial_mcap(path: Path, *, metadata: dict[str, dict], state: StateBuffe
                              {"kind": kind, "fields": dict(event[3]) if len(event) > 3 else {}}, _ns(t_s))
             w.write_json(TOPIC_OUTCOME, "bitelab.Outcome", outcome, _ns(float(state.column("t_s")[-1, 0]) if state.n else 0.0))
             w.finish()
+            f.flush()
+            os.fsync(f.fileno())
         os.replace(tmp, path)
     except BaseException:
         tmp.unlink(missing_ok=True)  # a failed write (disk full, interrupted) leaves nothing behind
@@ -242,8 +244,9 @@ def as_counts(values: np.ndarray, counts_per_unit: np.ndarray) -> np.ndarray | N
     counts = np.rint(values.astype(np.float64) * counts_per_unit)
     if not (np.abs(counts) < 2**31).all():
         return None
-    back = (counts / counts_per_unit).astype(values.dtype)
-    return counts.astype("<i4") if back.tobytes() == values.tobytes() else None
+    counts = counts.astype("<i4")
+    back = (counts / counts_per_unit).astype(values.dtype)  # as the reader rebuilds them (so -0.0 does not pass)
+    return counts if back.tobytes() == values.tobytes() else None
 
 
 def _write_state(w: Writer, state: StateBuffer, counts_per_unit: dict[str, np.ndarray]) -> None:
@@ -404,6 +407,7 @@ def export_trial(src: Path, dst: Path) -> None:
     from mcap.reader import make_reader
 
     src, dst = Path(src), Path(dst)
+    verify_log(src)  # every CRC and the assets' hashes first: the copy gets fresh CRCs, so damage must not pass
     info = read_trial_info(src)
     assets = read_assets(info)
     with open(src, "rb") as f:
@@ -425,6 +429,8 @@ def export_trial(src: Path, dst: Path) -> None:
             for cid, data, log_time, publish_time, sequence in messages:
                 w.add_raw_message(channel_ids[cid], data, log_time, publish_time, sequence)
             w.finish()
+            f.flush()
+            os.fsync(f.fileno())
         os.replace(tmp, dst)
     except BaseException:
         tmp.unlink(missing_ok=True)

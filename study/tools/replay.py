@@ -220,13 +220,13 @@ def trust_before(info: TrialInfo) -> float | None:
 def first_divergence(recorded: dict[str, np.ndarray], replayed: dict[str, np.ndarray],
                      ignore: tuple[str, ...] = ()) -> Divergence | None:
     """The first tick (and, at that tick, the first field in STATE_FIELDS order and its first column)
-    where two state logs differ bit for bit; NaN equals NaN; fields in `ignore` are skipped. None if
-    they are identical."""
+    where two state logs differ bit for bit; NaN equals NaN; fields in `ignore`, and fields one of
+    them lacks (a file of an older log schema), are skipped. None if they are identical."""
     n_a, n_b = len(recorded["t_s"]), len(replayed["t_s"])
     n = min(n_a, n_b)
     best: tuple[int, int, str, int] | None = None  # (tick, field order, name, column)
     for order, (name, _, _, _) in enumerate(STATE_FIELDS):
-        if name in ignore:
+        if name in ignore or name not in recorded or name not in replayed:
             continue
         a, b = recorded[name][:n], replayed[name][:n]
         differ = a != b

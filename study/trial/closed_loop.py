@@ -18,7 +18,6 @@ tick (tests/test_closed_loop.py holds the two to each other).
 
 from __future__ import annotations
 
-from pathlib import Path
 from typing import Callable
 
 import mujoco
@@ -30,8 +29,6 @@ from numba.extending import intrinsic
 
 from bitelab_data.jit import JIT
 import controller.compiled as control_kernels
-import sim.kernels as sim_kernels
-import study.log.writer as recorder
 from controller.compiled import WAKE, control_step
 from controller.feeding_controller import NULL_SPACE_REFRESH_TICKS, FeedingController
 from controller.types import AbortCause, Phase
@@ -42,22 +39,6 @@ from sim.world import FeedingSim
 from study.log.writer import STATE_COLUMNS, StateBuffer
 from study.trial.robot import SimRobot
 
-
-def _drop_stale_cache(dependencies) -> None:
-    """numba's on-disk cache of this module's kernels is keyed on this file alone, not on the
-    kernels they call from other modules: drop it when one of those is newer than it, so the
-    kernels are compiled again (a read-only install caches elsewhere and does not change)."""
-    entries = list((Path(__file__).parent / "__pycache__").glob(f"{Path(__file__).stem}.*.nb[ic]"))
-    try:
-        if entries and max(Path(m.__file__).stat().st_mtime for m in dependencies) > min(
-                p.stat().st_mtime for p in entries):
-            for p in entries:
-                p.unlink(missing_ok=True)
-    except OSError:
-        pass
-
-
-_drop_stale_cache((control_kernels, sim_kernels, recorder))
 
 STOPPED = (Phase.SAFETY_STOP, Phase.ESTOP)  # held by FeedingController.hold_command
 WELD_EVENT = 2  # robot_tick's return bit: check_welds left an event in the sim's arrays
