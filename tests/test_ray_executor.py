@@ -20,7 +20,7 @@ def local_ray():
     """A local Ray instance with 2 CPUs for this module; run_study_on_ray uses it and leaves it running."""
     import ray
 
-    ray.init(num_cpus=2, include_dashboard=False, log_to_driver=False, logging_level="ERROR",
+    ray.init(address="local", num_cpus=2, include_dashboard=False, log_to_driver=False, logging_level="ERROR",
              runtime_env={"env_vars": {"MUJOCO_GL": os.environ.get("MUJOCO_GL", "egl")}})
     yield ray
     ray.shutdown()
