@@ -167,6 +167,7 @@ def test_resume_finds_a_damaged_shared_asset_and_writes_it_again_without_rerunni
     data = bytearray(scene.read_bytes())
     data[500] ^= 0x01
     scene.write_bytes(bytes(data))
+    (out / "assets" / f".{scene.name}.4242.partial").write_bytes(data[:100])  # a killed write's temporary
     with pytest.raises(LogFileError, match="fails its sha256 check"):
         verify_log(next(out.glob("P01/trials/*.mcap")))
     result = run_cli("study", "resume", str(out), "--yes")

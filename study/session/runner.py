@@ -278,11 +278,12 @@ def move_aside(path: Path) -> Path:
 def prepare_assets(study: Study) -> list[Path]:
     """Make the study's assets/ whole before its trials run or are checked: a file whose content
     no longer matches the hash in its name is moved aside (NAME.corrupt), and the assets of the
-    protocol's foods are written where missing (they are the same bytes every time). Returns what
-    was moved aside."""
+    protocol's foods are written where missing (they are the same bytes every time); temporaries
+    a killed write left are removed. Returns what was moved aside."""
     from sim.food import load_foods
     from study.trial.runner import shared_assets
 
+    remove_stale_temporaries(study.assets_dir)  # (no trial runs yet: any .partial here is a killed write's)
     moved = []
     if study.assets_dir.is_dir():
         for path in sorted(study.assets_dir.iterdir()):
