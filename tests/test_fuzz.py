@@ -2,6 +2,7 @@
 random protocol files never produce a traceback. Fixed example budgets, derandomized (same examples
 every run), in the fast tier."""
 
+import contextlib
 from pathlib import Path
 
 import numpy as np
@@ -171,7 +172,8 @@ def test_random_cli_arguments_end_in_a_message_not_a_traceback(data, tmp_path_fa
         args = [command, data.draw(paths)]
         if command == "replay":
             args += ["--method", data.draw(_WORDS)]
-    result = CliRunner().invoke(app, args)
+    with contextlib.chdir(tmp):  # random relative paths land in the example's folder, never in the repository
+        result = CliRunner().invoke(app, args)
     assert result.exit_code in (1, 2), (args, result.exit_code, result.output)
     assert result.exception is None or isinstance(result.exception, SystemExit), (args, repr(result.exception))
     assert "Traceback" not in result.output, (args, result.output)
