@@ -17,6 +17,7 @@ from pathlib import Path
 import zstandard
 from mcap.reader import make_reader
 
+from logging_cost import channel_bytes  # (benchmarks/, beside this script)
 from study.log.schema import TOPIC_STATE, decoder_factories
 
 
@@ -28,15 +29,11 @@ def trial_files(paths: list[Path]) -> list[Path]:
 
 
 def topic_sizes(path: Path) -> dict[str, int]:
-    """Each topic's messages (and the attachments) compressed alone."""
-    raw = collections.defaultdict(list)
+    """Each topic's messages compressed alone (logging_cost.channel_bytes), and the attachments,
+    which MCAP stores uncompressed."""
     with open(path, "rb") as f:
-        reader = make_reader(f)
-        for _, channel, message in reader.iter_messages(log_time_order=False):
-            raw[channel.topic].append(message.data)
-        attachments = {f"attachment {a.name}": len(a.data) for a in reader.iter_attachments()}  # stored uncompressed
-    zstd = zstandard.ZstdCompressor(level=3)
-    return {**{t: len(zstd.compress(b"".join(parts))) for t, parts in raw.items()}, **attachments}
+        attachments = {f"attachment {a.name}": len(a.data) for a in make_reader(f).iter_attachments()}
+    return {**{topic: size for topic, _, _, size in channel_bytes(path)}, **attachments}
 
 
 def state_field_sizes(path: Path) -> dict[str, int]:

@@ -54,6 +54,15 @@ def require_keys(table: dict[str, Any], keys: tuple[str, ...], where: str) -> No
         )
 
 
+def load_table(path: Path | str, section: str, needed_by: str = "") -> tuple[dict[str, Any], str]:
+    """The [section] table of a TOML file and where it is ("PATH: [section]", for messages);
+    DataFileError if it is missing (`needed_by` says who needs it)."""
+    table, where = load_toml(path).get(section), f"{path}: [{section}]"
+    if not isinstance(table, dict):
+        raise DataFileError(f"{where}: missing" + (f"; {needed_by} needs it" if needed_by else ""))
+    return table, where
+
+
 def load_named_tables(path: Path | str, section: str, keys: tuple[str, ...]) -> dict[str, dict[str, Any]]:
     """The [section.NAME] tables of a TOML file, each checked to hold exactly `keys`."""
     raw = load_toml(path).get(section)

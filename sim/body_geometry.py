@@ -66,8 +66,11 @@ def _sphere_directions(n: int) -> np.ndarray:
     return np.stack([r * np.cos(phi), r * np.sin(phi), z], axis=1)
 
 
+MIN_POINTS_PER_GEOM = 24  # a box's 8 corners and its edges' midpoints, about: a tine still reads as a shape
+
+
 def _count(area_m2: float, spacing_m: float, max_points: int) -> int:
-    return int(np.clip(area_m2 / spacing_m**2, 24, max_points))
+    return int(np.clip(area_m2 / spacing_m**2, MIN_POINTS_PER_GEOM, max_points))
 
 
 def _box_points(half: np.ndarray, spacing_m: float, max_points: int) -> np.ndarray:
@@ -105,13 +108,16 @@ def _round_points(radius: float, half_length: float, spacing_m: float, max_point
 
 def surface_points_body_m(shape: GeomShape, spacing_m: float = 0.012, max_points: int = 300) -> np.ndarray:
     """(N, 3) points on a geom's surface in its body's frame, about `spacing_m` apart
-    (at least 24, at most `max_points`; a mesh: its vertices, thinned to at most `max_points`)."""
+    (at least MIN_POINTS_PER_GEOM, at most `max_points`; a mesh: its vertices, thinned to at most
+    `max_points`). The defaults are a viewer's choice: 1.2 cm, a third of a Panda link's radius,
+    and 300 points for a link keep the 15 bodies near 5,000 points, ~30 kB a trial compressed."""
     s = shape.size
     if shape.kind == "mesh":
         v = shape.mesh_vertices_m
         local = v[:: max(1, int(np.ceil(len(v) / max_points)))]
     elif shape.kind in ("sphere", "ellipsoid"):
         half = np.repeat(s[0], 3) if shape.kind == "sphere" else s
+        # Knud Thomsen's approximation of an ellipsoid's surface (p = 1.6, within ~1 %)
         area = 4 * np.pi * ((half[0] * half[1]) ** 1.6 + (half[0] * half[2]) ** 1.6 + (half[1] * half[2]) ** 1.6) ** (1 / 1.6) / 3 ** (1 / 1.6)
         local = _sphere_directions(_count(area, spacing_m, max_points)) * half
     elif shape.kind == "box":

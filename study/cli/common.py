@@ -33,9 +33,12 @@ def check_choice(value: str, allowed: list[str], option: str) -> str:
     return value
 
 
-def check_new_output_file(path: Path, option: str = "--out") -> Path:
-    """The output file must not exist yet and its folder must be writable (created if missing)."""
+def check_new_output_file(path: Path, option: str = "--out", suffix: str | None = None, kind: str = "") -> Path:
+    """The output file must not exist yet, must end in `suffix` if one is given (`kind` says what
+    such a file is), and its folder must be writable (created if missing)."""
     path = Path(path)
+    if suffix is not None and path.suffix != suffix:
+        fail(f"{option} {str(path)!r} must name an {suffix} file{f' ({kind})' if kind else ''}")
     if path.exists():
         fail(f"{option} {str(path)!r} already exists; bitelab never overwrites a recording (choose a new path)")
     parent = path.parent if str(path.parent) else Path(".")

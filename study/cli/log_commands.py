@@ -16,6 +16,16 @@ import typer
 from study.cli.common import check_new_output_file, console, fail
 
 
+def _trial_or_fail(trial: Path):
+    """The trial file's TrialInfo, or exit 2 naming what is wrong with it (before anything is created)."""
+    from study.log.reader import LogFileError, read_trial_info
+
+    try:
+        return read_trial_info(trial)
+    except LogFileError as e:
+        fail(str(e))
+
+
 def register(app: typer.Typer) -> None:
     """Add the `inspect`, `replay` and `export` commands to `app`."""
 
@@ -25,16 +35,14 @@ def register(app: typer.Typer) -> None:
         out: Path = typer.Option(..., "--out", help="The self-contained copy to write (.mcap); must not exist yet."),
     ) -> None:
         """Copy a trial out of its study as one file that carries its scene and face texture inside."""
-        from study.log.reader import LogFileError, read_assets, read_trial_info
+        from study.log.reader import LogFileError, read_assets
         from study.log.writer import export_trial
 
         try:
-            read_assets(read_trial_info(trial))  # fail on a bad file or a missing asset before creating anything
+            read_assets(_trial_or_fail(trial))  # a missing or changed asset, too, before anything is created
         except LogFileError as e:
             fail(str(e))
-        if out.suffix != ".mcap":
-            fail(f"--out {str(out)!r} must name an .mcap file")
-        out = check_new_output_file(out, "--out")
+        out = check_new_output_file(out, "--out", suffix=".mcap")
         try:
             export_trial(trial, out)
         except LogFileError as e:
@@ -48,17 +56,12 @@ def register(app: typer.Typer) -> None:
                                                                   "opening the viewer; must not exist yet."),
     ) -> None:
         """Show a trial in rerun (scene, force and thresholds, phase, gains, cameras, events), or --save an .rrd."""
+        from study.log.reader import LogFileError
         from study.tools.inspect_rerun import inspect_trial
-        from study.log.reader import LogFileError, read_trial_info
 
-        try:
-            read_trial_info(trial)  # fail on a bad file before creating anything
-        except LogFileError as e:
-            fail(str(e))
+        _trial_or_fail(trial)
         if save is not None:
-            if save.suffix != ".rrd":
-                fail(f"--save {str(save)!r} must name an .rrd file (rerun's recording format)")
-            save = check_new_output_file(save, "--save")
+            save = check_new_output_file(save, "--save", suffix=".rrd", kind="rerun's recording format")
         try:
             result = inspect_trial(trial, save)
         except LogFileError as e:
@@ -82,13 +85,10 @@ def register(app: typer.Typer) -> None:
     ) -> None:
         """Re-simulate a trial from its file: identical, or where it first diverges (exit 1); --method: a counterfactual."""
         from bitelab_data import DataFileError
-        from study.log.reader import LogFileError, read_trial_info
+        from study.log.reader import LogFileError
         from study.tools.replay import replay
 
-        try:
-            info = read_trial_info(trial)
-        except LogFileError as e:
-            fail(str(e))
+        info = _trial_or_fail(trial)
         methods = None
         if method is not None:
             from controller.config import load_methods

@@ -86,7 +86,11 @@ STATE_CODING: dict[str, ColumnCoding] = {
 }
 # Not stored: recomputed on read from what is (study.log.reader), equal within float32 rounding.
 DERIVED_STATE_FIELDS = ("wrench_ext_world",)
-STATE_BLOCK_TICKS = 1000  # ticks per /controller/state message (1 s at 1 kHz)
+# Ticks per /controller/state message (1 s at 1 kHz): each block's deltas and byte planes start
+# afresh. Measured on a paper-size study's median trial (the float fields, zstd in 4 MiB chunks):
+# 100 ticks 991 kB, 1000 ticks 867 kB, 5000 ticks 841 kB; 1000 keeps most of that and a reader
+# still seeks to the second.
+STATE_BLOCK_TICKS = 1000
 
 _PROTO_TYPES = {
     "double": descriptor_pb2.FieldDescriptorProto.TYPE_DOUBLE,

@@ -28,7 +28,7 @@ from pathlib import Path
 
 import numpy as np
 
-from bitelab_data import DataFileError, data_path, load_toml
+from bitelab_data import DataFileError, data_path, load_table
 from study.session.protocol import (CATEGORIES, HEAD_MOVEMENT, HEAD_MOVEMENT_SCALE, STREAM_JUDGEMENT, STREAM_PERCEPT,
                             STREAM_TRAITS, Question, Questionnaire, seed_sequence)
 
@@ -68,11 +68,7 @@ class QuestionnairePriors:
 
 def load_questionnaire_priors(path: Path | None = None) -> QuestionnairePriors:
     """data/participants.toml [questionnaire], validated."""
-    path = path or data_path("participants.toml")
-    q = load_toml(path).get("questionnaire")
-    where = f"{path}: [questionnaire]"
-    if not isinstance(q, dict):
-        raise DataFileError(f"{where}: missing; the virtual participant needs it")
+    q, where = load_table(path or data_path("participants.toml"), "questionnaire", "the virtual participant")
     try:
         scale = {k: float(v) for k, v in q["scale"].items()}
         weights = {c: dict(q[c]) for c in CATEGORIES}

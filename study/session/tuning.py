@@ -45,7 +45,7 @@ from typing import TYPE_CHECKING, NamedTuple
 
 import numpy as np
 
-from bitelab_data import DataFileError, data_path, load_toml, require_keys
+from bitelab_data import DataFileError, data_path, load_table, require_keys
 from controller.config import ControllerParams, MethodConfig
 from sim.food import FoodSpec
 from study.session.protocol import STREAM_HELD_OUT, STREAM_TUNING, Protocol, load_protocol, make_plan, seed_int
@@ -121,11 +121,7 @@ class TuningConfig:
 
 
 def load_tuning_config(path: Path | None = None) -> TuningConfig:
-    path = path or data_path("tuning.toml")
-    t = load_toml(path).get("tuning")
-    where = f"{path}: [tuning]"
-    if not isinstance(t, dict):
-        raise DataFileError(f"{where}: missing")
+    t, where = load_table(path or data_path("tuning.toml"), "tuning")
     require_keys(t, _CONFIG_KEYS, where)
     try:
         return TuningConfig(str(t["base_method"]), Bounds(*map(float, t["kP"])), Bounds(*map(float, t["kI_Hz"])),

@@ -312,6 +312,10 @@ def force_in_mouth_frame(log: TrialLog) -> np.ndarray:
     return np.einsum("nji,nj->ni", R, f)
 
 
+STOP_LINE_SHOWN_FROM = 0.6  # of the stop limit: a force past 1.8 N is one to read against the 3 N line
+FORCE_AXIS_MARGIN = 1.15  # headroom above the largest value, so the top of a peak is not on the frame
+
+
 def force_axis_range_N(f_mouth_N: np.ndarray, bite_N: float, stop_N: float) -> tuple[float, float]:
     """The force plot's y range: the signals and the bite threshold with a margin, and the stop
     line only when the force comes near it (the stop at 3 N would squeeze a 0.75 N trial into
@@ -320,9 +324,9 @@ def force_axis_range_N(f_mouth_N: np.ndarray, bite_N: float, stop_N: float) -> t
     norm = np.linalg.norm(f, axis=1) if len(f) else np.zeros(1)
     hi = max(float(f.max(initial=0.0)), float(norm.max(initial=0.0)), bite_N)
     lo = min(float(f.min(initial=0.0)), -bite_N)
-    if hi > 0.6 * stop_N:
+    if hi > STOP_LINE_SHOWN_FROM * stop_N:
         hi = max(hi, stop_N)
-    return 1.15 * lo, 1.15 * hi
+    return FORCE_AXIS_MARGIN * lo, FORCE_AXIS_MARGIN * hi
 
 
 def log_force(rec: rr.RecordingStream, log: TrialLog) -> tuple[float, float]:
