@@ -162,6 +162,12 @@ class Person:
     # A controlled bite closes at ~40 mm/s at the incisors and slows to touch the food (closing speeds
     # in biting and chewing ~30-150 mm/s, e.g. Gibbs et al. 1981): 0.6 rad/s with the 68 mm lever.
     JAW_CLOSE_SPEED_RAD_S = 0.6
+    # The head's drop is aimed at the food's top as the lips felt it; if the upper incisors have not
+    # met the food when it is done (the estimate is off by a fraction of a mm, the head sways), the
+    # head keeps coming down at the bite's incisal closing speed until they touch: a bite closes until
+    # the teeth sense the food (periodontal afferents signal the first contact, Trulsson & Johansson
+    # 1996, Exp Brain Res 107), not to a planned opening.
+    INCISAL_CLOSE_SPEED_M_S = JAW_CLOSE_SPEED_RAD_S * INCISOR_LEVER_M
     # The upper lip closes on the fork with the bite: its set point is the end of its travel (the
     # scene's upper_lip joint, 5 mm over the incisors), so it rests on what it meets with the
     # participant's lip_press_N (the servo's force limit).
@@ -192,6 +198,7 @@ class Person:
         self._jaw_rests_since: float | None = None  # when the lower teeth met the food during this bite
         self._jaw_cmd_rad = 0.0  # the closing jaw's set point, moving at JAW_CLOSE_SPEED_RAD_S
         self._head_drop_m = 0.0
+        self._seek_drop_m = 0.0  # how far the head has come down past its planned drop, seeking the upper teeth's touch
         self._jaw_close_from_rad = 0.0  # the jaw when the bite started
         self._jaw_meets_food_rad = 0.0  # the jaw angle whose incisal opening is the food's height
         self._still_in_front_since: float | None = None
@@ -250,13 +257,19 @@ class Person:
         xy = self._guide_from_m + xy
         self._lean_target_m = np.array([xy[0], xy[1], self._lean_target_m[2]])
 
-    def _drop_m(self, t_s: float, jaw_rad: float) -> np.ndarray:
-        """The bite's head drop now (3,), rest mouth frame: as much of it as the jaw has closed towards
-        the food's height, and all of it BITE_CLOSE_S after the lower teeth met the food."""
+    def _drop_done(self, t_s: float, jaw_rad: float) -> float:
+        """How much of the planned head drop is done (0-1): as much as the jaw has closed towards the
+        food's height, and all of it BITE_CLOSE_S after the lower teeth met the food."""
         span = self._jaw_close_from_rad - self._jaw_meets_food_rad
         with_jaw = 1.0 if span <= 0.0 else (self._jaw_close_from_rad - jaw_rad) / span
         after_touch = 0.0 if self._jaw_rests_since is None else (t_s - self._jaw_rests_since) / self.BITE_CLOSE_S
-        return np.array([0.0, -self._head_drop_m * float(np.clip(max(with_jaw, after_touch), 0.0, 1.0)), 0.0])
+        return float(np.clip(max(with_jaw, after_touch), 0.0, 1.0))
+
+    def _drop_m(self, t_s: float, jaw_rad: float) -> np.ndarray:
+        """The bite's head drop now (3,), rest mouth frame: the planned drop as far as it is done, and
+        what the head came down past it seeking the upper teeth's touch (at most MAX_BITE_HEAD_DROP_M)."""
+        drop = min(self._head_drop_m * self._drop_done(t_s, jaw_rad) + self._seek_drop_m, self.MAX_BITE_HEAD_DROP_M)
+        return np.array([0.0, -drop, 0.0])
 
     def act(self, percept: PersonPercept) -> PersonAction:
         """The person's turn: the mouth state's transitions (in the order of the states, so that a
@@ -323,6 +336,7 @@ class Person:
             if t - self._inside_since >= p.bite_latency_s:
                 self.state = MouthState.CLOSING
                 self._jaw_rests_since = None
+                self._seek_drop_m = 0.0
                 self._jaw_cmd_rad = percept.jaw_rad
                 # The head stops where it is and brings the upper incisors down onto the food
                 # rather than lift the food with the jaw.
@@ -350,6 +364,10 @@ class Person:
         elif not percept.food_on_fork:
             self.state = MouthState.CHEWING
             self._clamp_jaw_rad = percept.jaw_rad - self.CLAMP_SQUEEZE_RAD
+        elif self._jaw_rests_since is not None and self._drop_done(t, percept.jaw_rad) >= 1.0:
+            # the planned drop is done and the upper teeth are not on the food: come down until they are
+            step = self.INCISAL_CLOSE_SPEED_M_S * max(t - self._last_t, 0.0)
+            self._seek_drop_m = min(self._seek_drop_m + step, self.MAX_BITE_HEAD_DROP_M)
 
     def _on_clamped(self, percept: PersonPercept, seen: "_Seen") -> None:
         if not percept.food_on_fork:

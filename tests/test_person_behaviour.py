@@ -103,22 +103,47 @@ def test_the_jaw_rests_lightly_on_the_food_while_the_head_comes_down_then_closes
     person = calm_person(bite_latency_s=0.3)
     t, head_y = start_closing_pose(person)
     touching = 0.42
+
+    def drop_at(t_end: float) -> float:
+        action = run(person, t_end - DT, t_end, food_z=-0.015, jaw=touching, lower=True)
+        return head_y - (action.neck_offset_m[1] - person.sway_m(t_end - DT)[1])
+
     action = run(person, t, t + 0.05, food_z=-0.015, jaw=touching, lower=True)
     assert action.jaw_target_rad == pytest.approx(touching - Person.JAW_CONTACT_RAD, abs=1e-9)
-    # the head comes down by the gap between the incisal edge and the food's top (4 mm below the lips)
-    neck_y_before = run(person, t + 0.05, t + 0.051, food_z=-0.015, jaw=touching, lower=True).neck_offset_m[1]
-    action = run(person, t + 0.051, t + Person.BITE_CLOSE_S + 0.01, food_z=-0.015, jaw=touching, lower=True)
-    sway_y = person.sway_m(t + Person.BITE_CLOSE_S + 0.01 - DT)[1]
+    # the head comes down by the gap between the incisal edge and the food's top (4 mm below the lips) ...
+    drop_before = drop_at(t + 0.051)
+    run(person, t + 0.051, t + Person.BITE_CLOSE_S - DT, food_z=-0.015, jaw=touching, lower=True)
     gap = Person.UPPER_INCISORS_Y_M + 0.004
-    assert action.neck_offset_m[1] - sway_y - head_y == pytest.approx(-gap, abs=2e-4)
-    assert action.neck_offset_m[1] < neck_y_before
-    # the upper teeth never arrived: after the head has settled the jaw closes firmly again
+    assert drop_at(t + Person.BITE_CLOSE_S) == pytest.approx(gap, abs=2e-4)
+    assert drop_before < gap
+    # ... and, the upper teeth not on the food, keeps coming down at the incisal closing speed (~41 mm/s)
+    run(person, t + Person.BITE_CLOSE_S, t + Person.BITE_CLOSE_S + 0.03 - DT, food_z=-0.015, jaw=touching, lower=True)
+    seek = Person.JAW_CLOSE_SPEED_RAD_S * Person.INCISOR_LEVER_M * 0.03
+    assert drop_at(t + Person.BITE_CLOSE_S + 0.03) == pytest.approx(gap + seek, abs=2e-4)
+    # the upper teeth never arrived: after the head has settled the jaw closes firmly again, and the
+    # head has come down no further than MAX_BITE_HEAD_DROP_M
     late = t + Person.BITE_CLOSE_S + Person.NECK_SETTLE_S + 0.1
-    action = run(person, t + Person.BITE_CLOSE_S + 0.01, late, food_z=-0.015, jaw=touching, lower=True)
+    action = run(person, t + Person.BITE_CLOSE_S + 0.03, late, food_z=-0.015, jaw=touching, lower=True)
     assert action.jaw_target_rad < touching - 0.05
+    assert drop_at(late + DT) == pytest.approx(Person.MAX_BITE_HEAD_DROP_M, abs=1e-5)
     assert person.state == MouthState.CLOSING
-    action = person.act(percept(late, -0.015, jaw=touching, lower=True, upper=True))
+    action = person.act(percept(late + DT, -0.015, jaw=touching, lower=True, upper=True))
     assert person.state == MouthState.CLAMPED and action.clamp
+
+
+def test_the_head_stops_coming_down_when_the_upper_teeth_meet_the_food():
+    person = calm_person(bite_latency_s=0.3, guide_max_m=0.0)  # (no guiding: the clamped head's pull is along z only)
+    t, head_y = start_closing_pose(person)
+    touching = 0.42
+    t_touch = t + Person.BITE_CLOSE_S + 0.02  # the planned drop done, 20 ms of seeking
+    run(person, t, t_touch, food_z=-0.015, jaw=touching, lower=True)
+    person.act(percept(t_touch, -0.015, jaw=touching, lower=True, upper=True))
+    assert person.state == MouthState.CLAMPED
+    drops = [head_y - (person.act(percept(t_touch + k * 0.05, -0.015, jaw=touching - 0.04, lower=True, upper=True))
+                       .neck_offset_m[1] - person.sway_m(t_touch + k * 0.05)[1]) for k in (1, 2, 4)]
+    gap = Person.UPPER_INCISORS_Y_M + 0.004
+    seek = Person.JAW_CLOSE_SPEED_RAD_S * Person.INCISOR_LEVER_M * 0.02
+    assert drops == pytest.approx([gap + seek] * 3, abs=2e-4)
 
 
 def test_the_head_guides_the_food_to_the_middle_of_the_mouth_by_a_few_mm():
