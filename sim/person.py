@@ -165,8 +165,9 @@ class Person:
     # The head's drop is aimed at the food's top as the lips felt it; if the upper incisors have not
     # met the food when it is done (the estimate is off by a fraction of a mm, the head sways), the
     # head keeps coming down at the bite's incisal closing speed until they touch: a bite closes until
-    # the teeth sense the food (periodontal afferents signal the first contact, Trulsson & Johansson
-    # 1996, Exp Brain Res 107), not to a planned opening.
+    # the teeth sense the food (periodontal receptors signal the contact and direct the low forces that
+    # hold food between the incisors: Trulsson & Johansson 1996, Exp Brain Res 107:486-496; Trulsson &
+    # Gunne 1998, J Dent Res 77(4)), not to a planned opening.
     INCISAL_CLOSE_SPEED_M_S = JAW_CLOSE_SPEED_RAD_S * INCISOR_LEVER_M
     # The upper lip closes on the fork with the bite: its set point is the end of its travel (the
     # scene's upper_lip joint, 5 mm over the incisors), so it rests on what it meets with the
