@@ -258,19 +258,15 @@ class Person:
         xy = self._guide_from_m + xy
         self._lean_target_m = np.array([xy[0], xy[1], self._lean_target_m[2]])
 
-    def _drop_done(self, t_s: float, jaw_rad: float) -> float:
-        """How much of the planned head drop is done (0-1): as much as the jaw has closed towards the
-        food's height, and all of it BITE_CLOSE_S after the lower teeth met the food."""
+    def _drop_m(self, t_s: float, jaw_rad: float) -> np.ndarray:
+        """The bite's head drop now (3,), rest mouth frame: as much of the planned drop as the jaw has
+        closed towards the food's height, all of it BITE_CLOSE_S after the lower teeth met the food, and
+        what the head came down past it seeking the upper teeth's touch (at most MAX_BITE_HEAD_DROP_M)."""
         span = self._jaw_close_from_rad - self._jaw_meets_food_rad
         with_jaw = 1.0 if span <= 0.0 else (self._jaw_close_from_rad - jaw_rad) / span
         after_touch = 0.0 if self._jaw_rests_since is None else (t_s - self._jaw_rests_since) / self.BITE_CLOSE_S
-        return float(np.clip(max(with_jaw, after_touch), 0.0, 1.0))
-
-    def _drop_m(self, t_s: float, jaw_rad: float) -> np.ndarray:
-        """The bite's head drop now (3,), rest mouth frame: the planned drop as far as it is done, and
-        what the head came down past it seeking the upper teeth's touch (at most MAX_BITE_HEAD_DROP_M)."""
-        drop = min(self._head_drop_m * self._drop_done(t_s, jaw_rad) + self._seek_drop_m, self.MAX_BITE_HEAD_DROP_M)
-        return np.array([0.0, -drop, 0.0])
+        done = float(np.clip(max(with_jaw, after_touch), 0.0, 1.0))
+        return np.array([0.0, -min(self._head_drop_m * done + self._seek_drop_m, self.MAX_BITE_HEAD_DROP_M), 0.0])
 
     def act(self, percept: PersonPercept) -> PersonAction:
         """The person's turn: the mouth state's transitions (in the order of the states, so that a
@@ -362,11 +358,17 @@ class Person:
             self._clamped_at = t
             self.bite_clamped_t_s = t
             self._clamp_jaw_rad = percept.jaw_rad - self.CLAMP_SQUEEZE_RAD
+            if self._seek_drop_m > 0.0 and percept.neck_offset_m is not None:
+                # the descent stops where the teeth met the food, not where its command had got to
+                lead = -self._drop_m(t, percept.jaw_rad)[1] - (self._lean_m[1] - self._felt_head_m(percept)[1])
+                self._seek_drop_m = float(np.clip(self._seek_drop_m - lead, 0.0, self._seek_drop_m))
         elif not percept.food_on_fork:
             self.state = MouthState.CHEWING
             self._clamp_jaw_rad = percept.jaw_rad - self.CLAMP_SQUEEZE_RAD
-        elif self._jaw_rests_since is not None and self._drop_done(t, percept.jaw_rad) >= 1.0:
-            # the planned drop is done and the upper teeth are not on the food: come down until they are
+        elif (self._jaw_rests_since is not None and t - self._jaw_rests_since >= self.BITE_CLOSE_S
+              and not percept.food_touches_upper_teeth):
+            # the planned drop is done (and the head there: BITE_CLOSE_S > NECK_SETTLE_S) and the upper
+            # teeth are not on the food: come down until they are
             step = self.INCISAL_CLOSE_SPEED_M_S * max(t - self._last_t, 0.0)
             self._seek_drop_m = min(self._seek_drop_m + step, self.MAX_BITE_HEAD_DROP_M)
 

@@ -146,6 +146,20 @@ def test_the_head_stops_coming_down_when_the_upper_teeth_meet_the_food():
     assert drops == pytest.approx([gap + seek] * 3, abs=2e-4)
 
 
+def test_at_the_touch_the_head_holds_where_it_is_not_where_its_command_had_got_to():
+    person = calm_person(bite_latency_s=0.3, guide_max_m=0.0)
+    t, _ = start_closing_pose(person)
+    touching = 0.42
+    t_touch = t + Person.BITE_CLOSE_S + 0.05  # 50 ms of seeking: the command leads the lagging neck
+    command = run(person, t, t_touch, food_z=-0.015, jaw=touching, lower=True).neck_offset_m
+    felt = command + np.array([0.0, 0.002, 0.0])  # the head is 2 mm behind its command when the teeth meet
+    touch = percept(t_touch, -0.015, jaw=touching, lower=True, upper=True)._replace(neck_offset_m=felt)
+    action = person.act(touch)
+    assert person.state == MouthState.CLAMPED
+    assert action.neck_offset_m[1] - person.sway_m(t_touch)[1] == pytest.approx(felt[1] - person.sway_m(t_touch)[1],
+                                                                               abs=1e-9)
+
+
 def test_the_head_guides_the_food_to_the_middle_of_the_mouth_by_a_few_mm():
     person = calm_person(guide_max_m=0.004, lean_speed_m_s=0.05)
     far = run(person, 0.0, 0.5, food_z=0.03)

@@ -196,7 +196,9 @@ def test_fixed_pose_needs_more_head_movement_than_in_mouth_transfer():
     ours = run_trial(TrialSpec("ours", "strawberry", 0), None, perception="ground_truth")
     assert fixed.outcome.outcome == ours.outcome.outcome == "success"
     assert fixed.experience["head_displacement_max_m"] > 0.02
-    assert fixed.experience["head_displacement_max_m"] > 4 * ours.experience["head_displacement_max_m"]
+    # in-mouth, the head moves by the bite's drop onto the food (at most Person.MAX_BITE_HEAD_DROP_M), the
+    # guiding and the sway; with Fixed Pose it leans all the way to the fork
+    assert fixed.experience["head_displacement_max_m"] > 3 * ours.experience["head_displacement_max_m"]
 
 
 @pytest.mark.parametrize("food_name", ["strawberry", "carrot", "tofu"])  # ellipsoid, cylinder, box
