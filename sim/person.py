@@ -60,6 +60,7 @@ class PersonParams:
     trust_loss_per_excess: float = 0.05
     guide_max_m: float = 0.003
     lip_press_N: float = 0.2
+    mouth_oversize_m: float = 0.0075
 
     @staticmethod
     def draw(rng: np.random.Generator, priors_path: Path | None = None) -> "PersonParams":
@@ -83,6 +84,7 @@ class PersonParams:
             # drawn last, in the order they were added: a new prior leaves every earlier draw as it was
             guide_max_m=_draw(head.get("guide_max_m"), rng, f"{path}: head.guide_max_m"),
             lip_press_N=_draw(mouth.get("lip_press_N"), rng, f"{path}: mouth.lip_press_N"),
+            mouth_oversize_m=_draw(mouth.get("oversize_m"), rng, f"{path}: mouth.oversize_m"),
         )
 
 
@@ -158,6 +160,7 @@ class Person:
     # Resting on the food, the jaw closers hold it lightly: the scene's jaw_m servo (kp 6 N m/rad) at
     # 0.005 rad is 0.03 N m, ~0.4 N at the incisors' 68 mm lever.
     JAW_CONTACT_RAD = 0.005
+    MAX_JAW_OPEN_RAD = 0.6  # the scene's jaw range: 44 mm at the incisors, within adults' 40-50 mm maximum
     JAW_CLOSED_RAD = -0.05  # a set point below the jaw's -0.02 rad limit: close until something stops it
     # A controlled bite closes at ~40 mm/s at the incisors and slows to touch the food (closing speeds
     # in biting and chewing ~30-150 mm/s, e.g. Gibbs et al. 1981): 0.6 rad/s with the 68 mm lever.
@@ -192,6 +195,7 @@ class Person:
         self._retract_decided = False
         self.intent = ""  # "", "declined" or "early_retraction": why the person did not bite
         self.state = MouthState.CLOSED
+        self._open_rad = params.mouth_open_rad  # the jaw's opening for this bite (chosen when the mouth opens)
         self._inside_since: float | None = None
         self._clamped_at: float | None = None
         self._pulled_out_since: float | None = None  # the stuck bite's pull reached MAX_PULL_BACK_M
@@ -294,6 +298,14 @@ class Person:
                 self.state, self.intent = MouthState.DECLINED, "declined"
             else:
                 self.state = MouthState.OPEN
+                self._open_rad = self._opening_rad(percept)
+
+    def _opening_rad(self, percept: PersonPercept) -> float:
+        """The jaw's opening for the food coming: the comfortable opening, or the food's height (as seen)
+        plus the person's oversize margin at the incisors if that is wider, within the jaw's range."""
+        height = 2.0 * (percept.food_top_mouth_m - float(percept.p_mouth_food_m[1]))
+        for_food = (height + self.params.mouth_oversize_m - self.INCISAL_GAP_M) / self.INCISOR_LEVER_M
+        return min(max(self.params.mouth_open_rad, for_food), self.MAX_JAW_OPEN_RAD)
 
     def _on_open(self, percept: PersonPercept, seen: "_Seen") -> None:
         p, t, food = self.params, seen.t, seen.food
@@ -410,7 +422,7 @@ class Person:
         jaw = 0.0
         clamp = False
         if self.state == MouthState.OPEN:
-            jaw = p.mouth_open_rad
+            jaw = self._open_rad
         elif self.state in (MouthState.CLOSING, MouthState.CLAMPED):
             # close until the teeth meet the food, then squeeze (the actuator's force limit caps it)
             jaw = self._clamp_jaw_rad
@@ -431,7 +443,7 @@ class Person:
             if tip[2] < 0.0:  # ... and the head stays down on it while the fork is still inside
                 neck = neck + self._drop_m(t, percept.jaw_rad)
         elif self.state == MouthState.RELEASED:
-            jaw = p.mouth_open_rad
+            jaw = self._open_rad
         lip = self.LIP_CLOSED_M if self.state in (MouthState.CLOSING, MouthState.CLAMPED, MouthState.CHEWING) else 0.0
         return PersonAction(neck_offset_m=neck, jaw_target_rad=jaw, clamp=clamp, upper_lip_m=lip)
 

@@ -281,3 +281,28 @@ def test_the_compiled_percept_is_the_plain_one(food):
     np.testing.assert_allclose(out[3:6], food_mouth, atol=1e-12)
     top = food_mouth[1] + spec.extent_m((R.T @ d.xmat[sim.ids.food_body].reshape(3, 3))[1])
     assert out[6] == pytest.approx(top, abs=1e-12)
+
+
+@pytest.mark.parametrize("top_m, centre_y_m, expected", [
+    (-0.004, -0.012, "comfortable"),  # a 16 mm food: the comfortable opening is wider than it needs
+    (0.001, -0.016, "for_food"),  # a 34 mm broccoli: the teeth open to its height plus the oversize margin
+    (0.010, -0.030, "max"),  # an 80 mm food: no wider than the jaw goes
+])
+def test_the_mouth_opens_wider_than_the_food_by_the_persons_margin(top_m, centre_y_m, expected):
+    person = calm_person(mouth_open_rad=0.45, mouth_oversize_m=0.007)
+    food = np.array([0.0, centre_y_m, 0.08])  # in front of the mouth, close enough to open for
+    seen = PersonPercept(t_s=0.0, p_mouth_fork_tip_m=food + [0.0, 0.0, -0.002], p_mouth_food_m=food,
+                         food_top_mouth_m=top_m, fork_tip_speed_m_s=0.05, fork_contact_force_N=0.0, jaw_rad=0.0,
+                         food_on_fork=True, food_touches_upper_teeth=False, food_touches_lower_teeth=False)
+    action = person.act(seen)
+    assert person.state == MouthState.OPEN
+    opening_m = Person.INCISAL_GAP_M + action.jaw_target_rad * Person.INCISOR_LEVER_M  # at the incisors
+    height_m = 2.0 * (top_m - centre_y_m)
+    if expected == "comfortable":
+        assert action.jaw_target_rad == pytest.approx(0.45, abs=1e-12)
+        assert opening_m > height_m + 0.007
+    elif expected == "for_food":
+        assert opening_m == pytest.approx(height_m + 0.007, abs=1e-9)
+        assert action.jaw_target_rad > 0.45
+    else:
+        assert action.jaw_target_rad == pytest.approx(Person.MAX_JAW_OPEN_RAD, abs=1e-12)
