@@ -172,9 +172,11 @@ class Person:
     # hold food between the incisors: Trulsson & Johansson 1996, Exp Brain Res 107:486-496; Trulsson &
     # Gunne 1998, J Dent Res 77(4)), not to a planned opening.
     INCISAL_CLOSE_SPEED_M_S = JAW_CLOSE_SPEED_RAD_S * INCISOR_LEVER_M
-    # The upper lip closes on the fork with the bite: its set point is the end of its travel (the
-    # scene's upper_lip joint, 5 mm over the incisors), so it rests on what it meets with the
-    # participant's lip_press_N (the servo's force limit).
+    # The upper lip closes on the fork once, during the bite, the fork starts to leave the mouth (lip
+    # pressure on a utensil starts at the turn from insertion to withdrawal: Sasakawa et al. 2021,
+    # J Oral Rehabil 48; leaving = the tip moving out faster than STILL_SPEED_M_S): its set point is
+    # the end of its travel (the scene's upper_lip joint, 5 mm over the incisors), so it rests on what
+    # it meets with the participant's lip_press_N (the servo's force limit).
     LIP_CLOSED_M = -0.005
     NECK_SETTLE_S = 0.15  # the head's drop arrives ~2 neck time constants (kv/kp ~ 80 ms) after its command
 
@@ -213,6 +215,8 @@ class Person:
         self._lean_m = np.zeros(3)  # where it is on its way (rate-limited)
         self._last_t = 0.0
         self._dt = 0.0  # the time since the last turn
+        self._last_tip_z: float | None = None  # the fork tip's depth (mouth z) at the last turn
+        self._fork_leaving = False  # the fork has started to leave the mouth during this bite
         self.bite_clamped_t_s: float | None = None
 
     @property
@@ -279,8 +283,17 @@ class Person:
         for state, handler in MOUTH_HANDLERS:
             if self.state == state:
                 handler(self, percept, seen)
+        self._note_fork_leaving(seen)
         self._lean_target_from_state(percept, seen)
         return self._action(percept, seen)
+
+    def _note_fork_leaving(self, seen: "_Seen") -> None:
+        """Whether the fork has started to leave the mouth during the bite (tip moving out, mouth +z)."""
+        tip_z, dt = float(seen.tip[2]), seen.t - self._last_t
+        if (self.state in BITE_STATES and self._last_tip_z is not None and dt > 0.0
+                and (tip_z - self._last_tip_z) / dt > self.STILL_SPEED_M_S):
+            self._fork_leaving = True
+        self._last_tip_z = tip_z
 
     def _seen(self, percept: PersonPercept) -> "_Seen":
         tip, food = percept.p_mouth_fork_tip_m, percept.p_mouth_food_m
@@ -444,7 +457,7 @@ class Person:
                 neck = neck + self._drop_m(t, percept.jaw_rad)
         elif self.state == MouthState.RELEASED:
             jaw = self._open_rad
-        lip = self.LIP_CLOSED_M if self.state in (MouthState.CLOSING, MouthState.CLAMPED, MouthState.CHEWING) else 0.0
+        lip = self.LIP_CLOSED_M if self.state in BITE_STATES and self._fork_leaving else 0.0
         return PersonAction(neck_offset_m=neck, jaw_target_rad=jaw, clamp=clamp, upper_lip_m=lip)
 
 
@@ -460,6 +473,8 @@ class _Seen(NamedTuple):
     still: bool
     waiting: bool
 
+
+BITE_STATES = (MouthState.CLOSING, MouthState.CLAMPED, MouthState.CHEWING)  # the teeth close on or hold the food
 
 # The mouth states that have transitions, in the order a turn runs them (a turn may pass through
 # several: close -> open -> closing).

@@ -54,18 +54,23 @@ def test_bite_starts_after_the_latency_once_the_food_is_inside_and_still():
     assert t_close == pytest.approx(0.3, abs=0.005)
 
 
-def test_the_upper_lip_stays_up_while_the_food_comes_in_and_closes_with_the_bite():
+def test_the_upper_lip_stays_up_through_the_bite_and_closes_as_the_fork_leaves():
     person = calm_person(bite_latency_s=0.3)
     lips = []
     t = 0.0
     while person.state != MouthState.CLOSING:
         lips.append(person.act(percept(t, -0.015, jaw=person.params.mouth_open_rad)).upper_lip_m)
         t += DT
-    assert max(lips[:-1]) == min(lips[:-1]) == 0.0  # no push on the fork before the bite ...
-    assert lips[-1] == Person.LIP_CLOSED_M  # ... and closing from the tick the bite starts
-    assert run(person, t, t + 0.05, food_z=-0.015).upper_lip_m == Person.LIP_CLOSED_M
-    assert run(person, t + 0.05, t + 0.1, food_z=-0.015, lower=True, upper=True).upper_lip_m == Person.LIP_CLOSED_M
+    assert max(lips) == min(lips) == 0.0  # no push on the fork while the food comes in ...
+    assert run(person, t, t + 0.05, food_z=-0.015).upper_lip_m == 0.0  # ... nor while the jaw closes on it
+    assert run(person, t + 0.05, t + 0.1, food_z=-0.015, lower=True, upper=True).upper_lip_m == 0.0
     assert person.state == MouthState.CLAMPED
+    # the fork starts to leave at 2 cm/s (faster than STILL_SPEED_M_S): the lip closes on it and stays closed
+    t0 = t + 0.1
+    for k in range(20):
+        action = person.act(percept(t0 + k * DT, -0.015 + 0.02 * k * DT, lower=True, upper=True))
+    assert action.upper_lip_m == Person.LIP_CLOSED_M
+    assert run(person, t0 + 0.02, t0 + 0.05, food_z=-0.0146, lower=True, upper=True).upper_lip_m == Person.LIP_CLOSED_M
 
 
 def test_with_the_food_taken_the_head_keeps_still_until_the_fork_is_out():
