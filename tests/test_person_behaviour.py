@@ -161,8 +161,7 @@ def test_at_the_touch_the_head_holds_where_it_is_not_where_its_command_had_got_t
     touch = percept(t_touch, -0.015, jaw=touching, lower=True, upper=True)._replace(neck_offset_m=felt)
     action = person.act(touch)
     assert person.state == MouthState.CLAMPED
-    assert action.neck_offset_m[1] - person.sway_m(t_touch)[1] == pytest.approx(felt[1] - person.sway_m(t_touch)[1],
-                                                                               abs=1e-9)
+    assert action.neck_offset_m[1] == pytest.approx(felt[1], abs=1e-9)  # (the same sway in both)
 
 
 def test_the_head_guides_the_food_to_the_middle_of_the_mouth_by_a_few_mm():
