@@ -316,8 +316,7 @@ class Person:
     def _opening_rad(self, percept: PersonPercept) -> float:
         """The jaw's opening for the food coming: the comfortable opening, or the food's height (as seen)
         plus the person's oversize margin at the incisors if that is wider, within the jaw's range."""
-        height = 2.0 * (percept.food_top_mouth_m - float(percept.p_mouth_food_m[1]))
-        for_food = (height + self.params.mouth_oversize_m - self.INCISAL_GAP_M) / self.INCISOR_LEVER_M
+        for_food = (_food_height_m(percept) + self.params.mouth_oversize_m - self.INCISAL_GAP_M) / self.INCISOR_LEVER_M
         return min(max(self.params.mouth_open_rad, for_food), self.MAX_JAW_OPEN_RAD)
 
     def _on_open(self, percept: PersonPercept, seen: "_Seen") -> None:
@@ -366,9 +365,8 @@ class Person:
                 self._lean_target_m = self._lean_m.copy()
                 gap = self.UPPER_INCISORS_Y_M - percept.food_top_mouth_m
                 self._head_drop_m = float(np.clip(gap, 0.0, self.MAX_BITE_HEAD_DROP_M))
-                height = 2.0 * (percept.food_top_mouth_m - food[1])
                 self._jaw_close_from_rad = percept.jaw_rad
-                self._jaw_meets_food_rad = max(0.0, (height - self.INCISAL_GAP_M) / self.INCISOR_LEVER_M)
+                self._jaw_meets_food_rad = max(0.0, (_food_height_m(percept) - self.INCISAL_GAP_M) / self.INCISOR_LEVER_M)
         else:
             self._inside_since = None
 
@@ -472,6 +470,11 @@ class _Seen(NamedTuple):
     near: bool
     still: bool
     waiting: bool
+
+
+def _food_height_m(percept: PersonPercept) -> float:
+    """The food's height along the mouth's up axis, from its centre and its top as the person perceives them."""
+    return 2.0 * (percept.food_top_mouth_m - percept.p_mouth_food_m[1])
 
 
 BITE_STATES = (MouthState.CLOSING, MouthState.CLAMPED, MouthState.CHEWING)  # the teeth close on or hold the food
