@@ -25,6 +25,7 @@ machine without a display. Without one, `CameraRig.capture` raises a RuntimeErro
 
 from __future__ import annotations
 
+import hashlib
 import math
 import os
 from dataclasses import dataclass
@@ -162,8 +163,46 @@ def gl_error(cause: BaseException) -> RuntimeError:
     )
 
 
+# What an MjrContext takes from its model when it is made, apart from the assets: the visual
+# settings (offscreen size, tessellation, fog, shadow clip, line width) and the extent scaling them.
+_CONTEXT_VISUAL = ("global_", "quality", "map", "rgba", "headlight", "scale")
+_CONTEXT_ASSETS = ("mesh_vert", "mesh_normal", "mesh_face", "mesh_texcoord", "mesh_vertadr", "mesh_faceadr",
+                   "tex_data", "tex_height", "tex_width", "tex_type", "hfield_data", "hfield_size", "skin_vert")
+
+
+def context_key(model: mujoco.MjModel) -> str:
+    """A digest of what MuJoCo's render context keeps of `model`: models with the same key draw the
+    same pixels through one context. The foods' scenes differ only in the food geom, a primitive
+    the scene describes anew every frame, so they share a key."""
+    h = hashlib.sha256(np.float64(model.stat.extent).tobytes())
+    for group in _CONTEXT_VISUAL:
+        settings = getattr(model.vis, group)
+        for name in sorted(n for n in dir(settings) if not n.startswith("_")):
+            h.update(name.encode() + np.asarray(getattr(settings, name)).tobytes())
+    for name in _CONTEXT_ASSETS:
+        h.update(name.encode() + np.ascontiguousarray(getattr(model, name, np.zeros(0))).tobytes())
+    kept = np.isin(model.geom_type, (mujoco.mjtGeom.mjGEOM_PLANE, mujoco.mjtGeom.mjGEOM_MESH, mujoco.mjtGeom.mjGEOM_HFIELD))
+    for array in (model.geom_type[kept], model.geom_size[kept], model.geom_dataid[kept]):
+        h.update(np.ascontiguousarray(array).tobytes())
+    return h.hexdigest()
+
+
+class _SceneRenderer(mujoco.Renderer):
+    """mujoco.Renderer that draws any model with its context's key (`context_key`): MuJoCo's
+    renderer describes the scene and converts depth with the model it was made for, and making its
+    context is what costs (~0.25 s under software rendering, against ~25 ms to draw a frame)."""
+
+    def draw_model(self, model: mujoco.MjModel) -> None:
+        self._model = model
+
+
+# Renderers of this process, one per device and context key, shared by the rigs of all models with that key.
+_RENDERERS: dict[tuple[str, str], _SceneRenderer] = {}
+
+
 class CameraRig:
     """Offscreen renderers for the devices of one model, made on first use, closed by `close()`.
+    Rigs of models with the same `context_key` (every food's scene) share their renderers.
 
     Renders without MuJoCo's shadows and reflections (a depth camera sees geometry, and they cost
     most of the software-rendering time) and without sites.
@@ -171,7 +210,7 @@ class CameraRig:
 
     def __init__(self, model: mujoco.MjModel):
         self.model = model
-        self._renderers: dict[str, mujoco.Renderer] = {}
+        self.key = context_key(model)
         self._option = mujoco.MjvOption()
         self._option.sitegroup[:] = 0
 
@@ -182,14 +221,18 @@ class CameraRig:
         self.close()
 
     def close(self) -> None:
-        for r in self._renderers.values():
-            r.close()
-        self._renderers.clear()
+        """Close the renderers of this rig's key (the next capture of any rig with the key makes them anew)."""
+        for slot in [slot for slot in _RENDERERS if slot[1] == self.key]:
+            _RENDERERS.pop(slot).close()
 
-    def _renderer(self, device: CameraDevice) -> mujoco.Renderer:
-        r = self._renderers.get(device.name)
-        if r is not None:
-            return r
+    def _renderer(self, device: CameraDevice) -> _SceneRenderer:
+        r = _RENDERERS.get((device.name, self.key))
+        if r is None:
+            r = _RENDERERS[(device.name, self.key)] = self._new_renderer(device)
+        r.draw_model(self.model)
+        return r
+
+    def _new_renderer(self, device: CameraDevice) -> _SceneRenderer:
         vis = self.model.vis.global_
         # Visual-only: make MuJoCo's offscreen buffer big enough for the device (scene.xml should
         # already ask for 1280 x 720).
@@ -198,13 +241,11 @@ class CameraRig:
         try:
             # The smallest font atlas: bitelab draws no text, and the default one is most of the
             # context's set-up time under software rendering.
-            r = mujoco.Renderer(self.model, device.height_px, device.width_px,
-                                font_scale=mujoco.mjtFontScale.mjFONTSCALE_50)
+            r = _SceneRenderer(self.model, device.height_px, device.width_px, font_scale=mujoco.mjtFontScale.mjFONTSCALE_50)
         except Exception as e:  # FatalError, AttributeError, RuntimeError: whatever the GL backend raises
             raise gl_error(e) from e
         for flag in (mujoco.mjtRndFlag.mjRND_SHADOW, mujoco.mjtRndFlag.mjRND_REFLECTION):
             r.scene.flags[flag] = False
-        self._renderers[device.name] = r
         return r
 
     def capture(self, device: CameraDevice, data: mujoco.MjData, rng: np.random.Generator | None,

@@ -212,8 +212,8 @@ class FeedingSim:
             array[start:stop] = np.ravel(value)
 
     def camera_rig(self) -> CameraRig:
-        """The cameras' renderers for this food, made once per process: they render this trial's
-        MjData with the food's compiled model, whose visuals a trial never changes."""
+        """The cameras for this food: they render this trial's MjData with the food's compiled model,
+        whose visuals a trial never changes, through renderers the process makes once for all foods."""
         return _camera_rig(self.food)
 
     def view(self, name: str) -> np.ndarray:

@@ -188,11 +188,31 @@ def test_intrinsics_and_pose_project_the_fork_tip_onto_its_depth():
     assert 0 < z < c[2]
 
 
+def test_one_renderer_per_camera_draws_every_food_as_its_own_would():
+    """The foods' scenes share a context key, so one renderer per device serves them all; a food
+    drawn through it (after another food) gives the pixels of a renderer made for it alone."""
+    foods = (FOODS["strawberry"], BOX)  # an ellipsoid and a box
+    sims = [FeedingSim(food, PersonParams.draw(np.random.default_rng(0)), np.random.default_rng(0)) for food in foods]
+    for s in sims:
+        s.reset(Q_SCAN, CTL.wrist_scan, 0.0)
+    rigs = [cameras.CameraRig(s.model) for s in sims]
+    assert rigs[0].key == rigs[1].key
+    shared = [rig.capture(cameras.D405, s.data, None) for rig, s in zip(rigs, sims)]
+    assert rigs[0]._renderer(cameras.D405) is rigs[1]._renderer(cameras.D405)
+    assert not np.array_equal(shared[0].depth_m, shared[1].depth_m)  # the two foods look different
+    for s, frame in zip(sims, shared):
+        alone = cameras.CameraRig(s.model)
+        alone.key = "this model alone"
+        own = alone.capture(cameras.D405, s.data, None)
+        alone.close()
+        assert np.array_equal(frame.rgb, own.rgb) and np.array_equal(frame.depth_m, own.depth_m)
+
+
 def test_no_opengl_gives_an_error_naming_mujoco_gl(monkeypatch):
     def no_gl(*args, **kwargs):
         raise mujoco.FatalError("an OpenGL platform library has not been loaded into this process")
 
-    monkeypatch.setattr(cameras.mujoco, "Renderer", no_gl)
+    monkeypatch.setattr(cameras.mujoco, "MjrContext", no_gl)  # where mujoco.Renderer meets the GL platform
     m = mujoco.MjModel.from_xml_string('<mujoco><worldbody><camera name="scan_cam"/></worldbody></mujoco>')
     with pytest.raises(RuntimeError, match="MUJOCO_GL"):
         cameras.CameraRig(m).capture(cameras.D405, mujoco.MjData(m), None)

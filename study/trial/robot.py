@@ -86,7 +86,7 @@ class SimRobot:
         return self.expose(kind, self.sim.sensors())
 
     def close(self) -> None:
-        """Let go of the cameras (their renderers stay with the process, shared by its trials of this food)."""
+        """Let go of the cameras (their renderers stay with the process, shared by its trials of every food)."""
         self._rig = None
 
     def __del__(self) -> None:
