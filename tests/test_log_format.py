@@ -25,7 +25,7 @@ from study.log.schema import (DERIVED_STATE_FIELDS, LEGACY_STATE_FIELDS, STATE_D
                               StateBlock, decoder_factories)
 from study.log.protobuf_wire import encode_frame_transforms
 from study.log.writer import STATE_COLUMNS, BodyPoses, StateBuffer, Writer, write_trial_mcap
-from study.log.state_coding import decode_column, encode_column
+from study.log.state_coding import decode_column, encode_column, encode_column_blocks
 from study.trial.runner import TF_BODIES, TrialSpec, run_trial
 
 DOC = Path(__file__).resolve().parents[1] / "docs" / "log-format.md"
@@ -475,6 +475,22 @@ def test_a_column_round_trips_every_bit(dtype, order):
         decode_column(data, "<u2", 3, order)
     with pytest.raises(ValueError, match="is not one of"):
         decode_column(data, dtype, 3, 3)
+
+
+@pytest.mark.parametrize("dtype", ["<f4", "<f8", "<u4", "<i4"])
+@pytest.mark.parametrize("order", [0, 1, 2])
+def test_blocks_coded_in_one_pass_are_each_blocks_own_column(dtype, order):
+    """The writer codes a field's state blocks together; each must be the bytes of that block alone
+    (its differences start from zero), and a block that decodes gives back its rows."""
+    rng = np.random.default_rng(7 + order)
+    values = (np.cumsum(rng.normal(0, 1e3, (1234, 5)), axis=0) % 2**31).astype(dtype)
+    blocks = encode_column_blocks(values, dtype, order, 500)
+    assert [len(b) for b in blocks] == [500 * 5 * np.dtype(dtype).itemsize] * 2 + [234 * 5 * np.dtype(dtype).itemsize]
+    for i, coded in enumerate(blocks):
+        rows = values[500 * i:500 * (i + 1)]
+        assert coded == encode_column(rows, dtype, order)
+        assert decode_column(coded, dtype, 5, order).tobytes() == rows.tobytes()
+    assert encode_column_blocks(values[:0], dtype, order, 500) == [] and encode_column(values[:0], dtype, order) == b""
 
 
 @pytest.mark.parametrize("damage", ["width", "dtype", "repeated", "counts"])

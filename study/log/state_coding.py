@@ -21,14 +21,26 @@ CODED_DTYPES = ("<f4", "<f8", "<u4", "<i4")
 
 def encode_column(values: np.ndarray, dtype: str, delta_order: int) -> bytes:
     """(m, w) samples, stored as numpy `dtype` ("<f4", "<f8", "<u4" or "<i4"), to the column's bytes."""
+    return b"".join(encode_column_blocks(values, dtype, delta_order, max(len(values), 1)))
+
+
+def encode_column_blocks(values: np.ndarray, dtype: str, delta_order: int, block_rows: int) -> list[bytes]:
+    """`encode_column` of each `block_rows` rows of `values` (the last block shorter), the whole
+    blocks coded in one pass."""
     k = np.dtype(dtype).itemsize
     m, w = values.shape
-    bits = np.ascontiguousarray(np.asarray(values, dtype=dtype).T).view(_SIGNED[k])  # (w, m), one copy
+    n_whole = m // block_rows
+    blocks = np.asarray(values[:n_whole * block_rows], dtype=dtype).reshape(n_whole, block_rows, w)
+    bits = np.ascontiguousarray(blocks.transpose(0, 2, 1)).view(_SIGNED[k])  # (blocks, w, rows), one copy
     for _ in range(delta_order):
-        bits = np.diff(bits, axis=1, prepend=_SIGNED[k](0))
+        bits = np.diff(bits, axis=2, prepend=_SIGNED[k](0))
     zigzag = (bits << 1) ^ (bits >> (8 * k - 1))
-    planes = zigzag.view(np.uint8).reshape(w, m, k).transpose(0, 2, 1)
-    return np.ascontiguousarray(planes).tobytes()
+    planes = zigzag.view(np.uint8).reshape(n_whole, w, block_rows, k).transpose(0, 1, 3, 2)
+    data, size = np.ascontiguousarray(planes).tobytes(), w * k * block_rows
+    coded = [data[i * size:(i + 1) * size] for i in range(n_whole)]
+    if m > n_whole * block_rows:
+        coded += encode_column_blocks(values[n_whole * block_rows:], dtype, delta_order, m - n_whole * block_rows)
+    return coded
 
 
 def decode_column(data: bytes, dtype: str, width: int, delta_order: int) -> np.ndarray:

@@ -34,7 +34,7 @@ from study.log.schema import (DERIVED_STATE_FIELDS, STATE_BLOCK_TICKS, STATE_COD
                               TOPIC_EVENT_FIELDS, TOPIC_EVENTS, TOPIC_FACE, TOPIC_OUTCOME, TOPIC_PLAN, TOPIC_SCAN_IMAGE,
                               TOPIC_SCAN_POINTS, TOPIC_SCAN_RESULT, TOPIC_STATE, TOPIC_TF, TOPIC_WRIST_IMAGE, StateColumns)
 from study.log.protobuf_wire import encode_frame_transforms, encoded
-from study.log.state_coding import encode_column
+from study.log.state_coding import encode_column_blocks
 
 
 def _state_columns() -> dict[str, tuple[int, int]]:
@@ -269,14 +269,14 @@ def _write_state(w: Writer, state: StateBuffer, counts_per_unit: dict[str, np.nd
         counts = as_counts(values, np.asarray(counts_per_unit[name], dtype=float)) if name in counts_per_unit else None
         if counts is not None:
             values, dtype, scale = counts, "<i4", tuple(float(c) for c in counts_per_unit[name])
-        stored.append((name, dtype, width, STATE_CODING[name].delta_order, values, scale))
+        order = STATE_CODING[name].delta_order
+        stored.append((name, dtype, width, order, encode_column_blocks(values, dtype, order, STATE_BLOCK_TICKS), scale))
     t_s = state.column("t_s")[:, 0]
-    for start in range(0, state.n, STATE_BLOCK_TICKS):
-        stop = min(start + STATE_BLOCK_TICKS, state.n)
-        block = StateColumns(n=stop - start)
-        for name, dtype, width, order, values, scale in stored:
+    for i, start in enumerate(range(0, state.n, STATE_BLOCK_TICKS)):
+        block = StateColumns(n=min(start + STATE_BLOCK_TICKS, state.n) - start)
+        for name, dtype, width, order, coded, scale in stored:
             block.columns.add(name=name, dtype=np.dtype(dtype).str, width=width, delta_order=order,
-                              data=encode_column(values[start:stop], dtype, order), counts_per_unit=scale)
+                              data=coded[i], counts_per_unit=scale)
         t0 = _ns(float(t_s[start]))
         w.write_message(TOPIC_STATE, block, log_time=t0, publish_time=t0)
 
