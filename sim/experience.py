@@ -151,7 +151,9 @@ def fork_jerk_rms(t_s: np.ndarray, p_world_m: np.ndarray, near: np.ndarray | Non
     fast[:-1] |= speed > Person.WAITING_SPEED_M_S
     fast[1:] |= speed > Person.WAITING_SPEED_M_S
     margin = int(round(REST_MARGIN_S * JERK_RATE_HZ))
-    moving = np.convolve(fast, np.ones(2 * margin + 1), mode="same") > 0  # within the margin of a moving block
+    # within the margin of a moving block (the centre of the full convolution: mode="same" would be
+    # longer than the blocks for a movement shorter than the window)
+    moving = np.convolve(fast, np.ones(2 * margin + 1))[margin:margin + n] > 0
     counts = moving[1:-2] | moving[2:-1]
     if near is not None:
         block_near = near[: n * k].reshape(n, k).mean(axis=1) >= 0.5

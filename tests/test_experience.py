@@ -46,6 +46,16 @@ def test_a_fork_that_waits_longer_is_not_a_smoother_one():
     assert fork_jerk_rms(twice_t, twice_p) == pytest.approx(fork_jerk_rms(short_t, short_p), rel=0.02)
 
 
+def test_a_move_shorter_than_the_rest_margins_is_measured_whole():
+    """A path of fewer 20 Hz blocks than the moving window (2 x REST_MARGIN_S) still gives the
+    jerk of the move (a 0.3 s stretch of a trial's exit, say): all of it is within the margin."""
+    t, p, jerk = minimum_jerk_line(0.02, 0.3, rest_s=0.0)
+    assert len(t) * DT < 2 * REST_MARGIN_S
+    expected = float(np.sqrt(np.mean(jerk ** 2)))
+    assert fork_jerk_rms(t, p, np.ones(len(t), bool)) == pytest.approx(expected, rel=0.35)
+    assert fork_jerk_rms(t, p, np.ones(len(t), bool)) == fork_jerk_rms(t, p)
+
+
 def test_only_the_jerk_near_the_face_counts():
     t, p, jerk = minimum_jerk_line(0.1, 2.0)
     near = (t > 1.0) & (t < 2.0)  # the middle half of the move

@@ -1,0 +1,71 @@
+"""Validation (not a test): where in the trial each method's fork is jerky (issue 15, the paper's
+"jerkiness in the compliant controller which can be jarring to a user" behind More Reactive's bite
+failures). Reads the trial logs of one or more studies and prints, per method and phase group, the
+fork's RMS jerk near the face (sim/experience.py's fork_jerk_rms, the measure the person's trust and
+the questionnaire use) and its RMS deviation from the plan; median, 90th percentile and maximum.
+
+    .venv/bin/python benchmarks/phase_jerk.py runs/findings/seed0 [more studies] [--participants 4]
+"""
+
+from __future__ import annotations
+
+import argparse
+from collections import defaultdict
+from pathlib import Path
+
+import numpy as np
+
+from sim.experience import NEAR_FACE_RADIUS_M, fork_jerk_rms
+from study.log.reader import read_trial
+from study.session.runner import open_study, study_records
+
+# The controller's phases near the person, grouped by what the fork does there.
+PHASE_GROUPS = {"approach": ("approach",), "in the mouth": ("entry", "wait_bite"), "exit": ("exit",)}
+MIN_TICKS = 200  # a group shorter than 0.2 s has too few 20 Hz jerk samples
+
+
+def phase_measures(path: Path) -> dict[str, tuple[float, float]]:
+    """{group: (RMS jerk near the face m/s^3, RMS deviation from the plan mm)} of one trial log."""
+    log = read_trial(path)
+    st, phases = log.state, log.phase_names()
+    t_s = st["t_s"][:, 0]
+    near = np.linalg.norm(st["p_fork_m"] - st["p_mouth_m"], axis=1) < NEAR_FACE_RADIUS_M
+    out = {}
+    for group, names in PHASE_GROUPS.items():
+        ticks = np.flatnonzero(np.isin(phases, names))
+        if len(ticks) < MIN_TICKS:
+            continue
+        span = slice(ticks[0], ticks[-1] + 1)
+        deviation = np.linalg.norm(st["p_fork_m"][span] - st["p_fork_desired_m"][span], axis=1)
+        out[group] = (fork_jerk_rms(t_s[span], st["p_fork_m"][span], near[span]),
+                      1000.0 * float(np.sqrt(np.mean(deviation ** 2))))
+    return out
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("studies", type=Path, nargs="+")
+    parser.add_argument("--participants", type=int, default=None, help="the first N participants of each study")
+    args = parser.parse_args()
+    values: dict[tuple[str, str], list[tuple[float, float]]] = defaultdict(list)
+    for root in args.studies:
+        study = open_study(root)
+        records = study_records(study)
+        for pid in list(records)[: args.participants]:
+            for r in records[pid]:
+                if r["kind"] == "trial" and r.get("file"):
+                    for group, measures in phase_measures(root / pid / r["file"]).items():
+                        values[(group, r["method"])].append(measures)
+    print(f"{len(args.studies)} studies: {', '.join(str(p) for p in args.studies)}")
+    for group in PHASE_GROUPS:
+        print(f"{group}: RMS jerk near the face (m/s^3) median / p90 / max; RMS deviation from the plan (mm) median / max")
+        for (g, method), v in sorted(values.items()):
+            if g != group:
+                continue
+            jerk, dev = (np.array(x) for x in zip(*v))
+            print(f"  {method:14s} n={len(v):4d}  jerk {np.median(jerk):5.2f} / {np.percentile(jerk, 90):5.2f} / "
+                  f"{jerk.max():5.2f}   deviation {np.median(dev):5.2f} / {dev.max():6.2f}")
+
+
+if __name__ == "__main__":
+    main()
