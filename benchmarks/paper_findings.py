@@ -127,6 +127,16 @@ def _fp_most_head_movement(d: dict) -> tuple[str, bool]:
         med["fixed_pose"] < med.drop("fixed_pose").min()
 
 
+def _deviation_ordered(d: dict) -> tuple[str, bool]:
+    """The paper's end-effector trajectories (Fig. 6): Less Reactive keeps closest to its plan, More
+    Reactive strays most, Ours in between; here the median over trials of the fork's RMS deviation
+    from its plan while it moves near the person (experience fork_jitter_rms_m)."""
+    t = d["trials"][~d["trials"]["extra"]]
+    med = 1000.0 * t.groupby("method")["fork_jitter_rms_m"].median()
+    lr, ours, mr = med["less_reactive"], med["ours"], med["more_reactive"]
+    return f"LR {lr:.2f}, Ours {ours:.2f}, MR {mr:.2f} mm", bool(lr < ours < mr)
+
+
 FINDINGS = (
     Finding("success per method (FP / MR / LR / Ours / HO)", "65 / 59 / 63 / 62 / 66; MR lowest in-mouth", _success),
     Finding("More Reactive has the most bite failures", "MR 6 (LR 2, Ours 3)", _mr_most_bite_failures),
@@ -141,6 +151,8 @@ FINDINGS = (
     Finding("transfer style not significant: overall", "p 0.95", _anova("transfer_style", "overall", False)),
     Finding("rigid foods: Less Reactive preferred to Ours (safety, comfort, overall)", "yes", _rigid_lr_preferred),
     Finding("Fixed Pose needs the most head movement", "yes", _fp_most_head_movement),
+    Finding("deviation from the plan: Less Reactive least, More Reactive most (Fig. 6)", "LR < Ours < MR (qualitative)",
+            _deviation_ordered),
 )
 
 
