@@ -175,6 +175,7 @@ def context_key(model: mujoco.MjModel) -> str:
     same pixels through one context. The foods' scenes differ only in the food geom, a primitive
     the scene describes anew every frame, so they share a key."""
     h = hashlib.sha256(np.float64(model.stat.extent).tobytes())
+    h.update(np.array([model.nmesh, model.ntex, model.nhfield, model.nskin, model.nflex]).tobytes())  # what MjvScene sizes by
     for group in _CONTEXT_VISUAL:
         settings = getattr(model.vis, group)
         for name in sorted(n for n in dir(settings) if not n.startswith("_")):
