@@ -264,10 +264,14 @@ FOOD_GEOM_CODES = {"ellipsoid": 0, "box": 1, "cylinder_x": 2}
 
 @njit(**JIT)
 def person_percept(site_xpos, site_xmat, xpos, xmat, mouth_site, tip_site, food_body, food_geom_code, half_extents,
-                   out) -> None:
-    """What the person's percept needs from the bodies, in the current mouth frame, into out (7,):
+                   last_tip, out) -> None:
+    """What the person's percept needs from the bodies, in the current mouth frame, into out (10,):
     the fork tip (3), the food's centre (3), the height of the food's top (FoodSpec.extent_m of
-    the food's geom along the mouth's up axis, plus the centre's height)."""
+    the food's geom along the mouth's up axis, plus the centre's height); then the tip's world
+    motion since `last_tip` (3,), which becomes the tip's position now."""
+    for r in range(3):
+        out[7 + r] = site_xpos[tip_site, r] - last_tip[r]
+        last_tip[r] = site_xpos[tip_site, r]
     for i in range(3):
         tip = 0.0
         food = 0.0

@@ -170,7 +170,7 @@ class FeedingSim:
         m.actuator_forcerange[neck_z] = [-person.pull_max_N, person.pull_max_N]  # this person's pull strength
         self._food_geom_code = kernels.FOOD_GEOM_CODES[food.geom]
         self._food_half_extents = np.array(food.half_extents_m, dtype=float)
-        self._percept = np.zeros(7)  # kernels.person_percept's output
+        self._percept = np.zeros(10)  # kernels.person_percept's output
         self.index = np.zeros(INDEX_SIZE, dtype=np.int64)
         self.arrays = np.zeros(SIM_SIZE)
         self._fill(self.index, INDEX_LAYOUT, arm_qadr=self.ids.arm_qadr, arm_dadr=self.ids.arm_dadr,
@@ -315,15 +315,12 @@ class FeedingSim:
         ids, seen, qpos, ctrl = self.ids, self._percept, self._qpos, self._ctrl
         site_xpos = self._site_xpos
         kernels.person_percept(site_xpos, self._site_xmat, self._xpos, self._xmat, ids.mouth_site, ids.tip_site,
-                               ids.food_body, self._food_geom_code, self._food_half_extents, seen)
-        tip, food, food_top = seen[0:3].copy(), seen[3:6].copy(), float(seen[6])
+                               ids.food_body, self._food_geom_code, self._food_half_extents, self._last_tip, seen)
+        tip, food, food_top, dp = seen[0:3].copy(), seen[3:6].copy(), float(seen[6]), seen[7:10]
         # the fork's speed as the person saw it since the last decision
         t_s = float(self.data.time)
-        tip_world = site_xpos[ids.tip_site]
-        dp = tip_world - self._last_tip
         elapsed = t_s - self._last_person_t_s
         tip_speed = math.sqrt(float(dp @ dp)) / elapsed if elapsed > 0 else 0.0
-        self._last_tip[:] = tip_world
         self._last_person_t_s = t_s
         upper, lower = self._food_teeth_contacts()
         percept = PersonPercept(

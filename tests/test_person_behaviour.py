@@ -284,9 +284,12 @@ def test_the_compiled_percept_is_the_plain_one(food):
     d = sim.data
     d.qpos[sim.ids.neck_qadr] = [0.01, -0.005, 0.02]
     mujoco.mj_forward(sim.model, d)
-    out = np.zeros(7)
+    out, last_tip = np.zeros(10), np.array([0.1, -0.2, 0.3])
     person_percept(d.site_xpos, d.site_xmat, d.xpos, d.xmat, sim.ids.mouth_site, sim.ids.tip_site, sim.ids.food_body,
-                   FOOD_GEOM_CODES[spec.geom], np.array(spec.half_extents_m), out)
+                   FOOD_GEOM_CODES[spec.geom], np.array(spec.half_extents_m), last_tip, out)
+    tip_world = d.site_xpos[sim.ids.tip_site]
+    np.testing.assert_array_equal(out[7:10], tip_world - [0.1, -0.2, 0.3])  # the tip's motion, bit for bit
+    np.testing.assert_array_equal(last_tip, tip_world)
     R = d.site_xmat[sim.ids.mouth_site].reshape(3, 3)
     p = d.site_xpos[sim.ids.mouth_site]
     food_mouth = R.T @ (d.xpos[sim.ids.food_body] - p)
