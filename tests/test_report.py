@@ -7,6 +7,7 @@ from pathlib import Path
 import pandas as pd
 import pytest
 from conftest import tiny_protocol_toml
+from mcap.reader import make_reader
 from typer.testing import CliRunner
 
 from study.cli import app
@@ -88,8 +89,12 @@ def test_analyze_names_damage_in_a_part_the_report_does_not_decode(tiny_study, t
     study = tmp_path / "copy"
     shutil.copytree(tiny_study, study)
     damaged = sorted(study.glob("P01/trials/*.mcap"))[0]
+    with open(damaged, "rb") as f:
+        chunk = make_reader(f).get_summary().chunk_indexes[0]
     data = bytearray(damaged.read_bytes())
-    data[1_000_000] ^= 0x01  # in the first chunk: the 1 kHz state, not the outcome the tables need
+    # a bit in the middle of the first chunk: the 1 kHz state, not the outcome the tables need (a
+    # fixed offset landed in whichever chunk the file's length put there)
+    data[chunk.chunk_start_offset + chunk.chunk_length // 2] ^= 0x01
     damaged.write_bytes(bytes(data))
     for out, flags, says in (("quick", [], "data section fails its crc check"), ("full", ["--verify"], "crc")):
         result = CliRunner().invoke(app, ["analyze", str(study), "--out", str(tmp_path / out), *flags],
