@@ -10,6 +10,7 @@ $(BIN)/bitelab: pyproject.toml
 	$(PYTHON) -m venv $(VENV)
 	$(BIN)/pip install --quiet --upgrade pip
 	$(BIN)/pip install --quiet -e '.[test]'
+	$(BIN)/python -m study.trial.precompile
 	touch $(BIN)/bitelab
 
 setup: $(BIN)/bitelab

@@ -49,8 +49,8 @@ def test_an_upward_import_breaks_the_layers(tree, module, upward):
 
 def test_the_kernel_cache_key_changes_with_any_module_whose_constants_a_kernel_freezes(tree):
     """numba keys a cached kernel on its own file; bitelab_data.jit keys the cache folder on every
-    source of the packages, so a changed log column width (frozen into the tick's row writer)
-    compiles afresh instead of running the old offsets."""
+    source the kernel modules import, so a changed log column width (frozen into the tick's row
+    writer) compiles afresh instead of running the old offsets; a CLI edit keeps the cache."""
     from bitelab_data.jit import kernel_sources_sha256
 
     (tree / "data").symlink_to(tree / "bitelab_data")
@@ -62,3 +62,7 @@ def test_the_kernel_cache_key_changes_with_any_module_whose_constants_a_kernel_f
     changed = kernel_sources_sha256(tree)
     refresh.write_text(refresh.read_text() + "\n# an edit\n")
     assert kernel_sources_sha256(tree) != changed
+    changed = kernel_sources_sha256(tree)
+    cli = tree / "study" / "cli" / "common.py"
+    cli.write_text(cli.read_text() + "\n# an edit\n")
+    assert kernel_sources_sha256(tree) == changed

@@ -107,7 +107,7 @@ def record_row(row, t_s, phase, tau_Nm, q_wrist_target, sim_arrays, sim_index, c
 @njit(**JIT)
 def robot_tick(t_s, force_wake, after_step, qpos, qvel, site_xpos, site_xmat, xanchor, xaxis, xpos, xmat, xquat,
                sensordata, ctrl, eq_active, efc_force, sim_index, sim_arrays, noise, noise_pos, ctl, traj, rows, n,
-               phase, record_index, may_wake=True) -> int:
+               phase, record_index, may_wake) -> int:
     """The robot's side of one tick after a physics step (see the module docstring). Returns a
     bit set: WAKE (the phase machine must run; nothing was commanded or recorded), WELD_EVENT, NOISE_LOW.
 
@@ -190,23 +190,27 @@ def _pointer(typingctx, address):
     return types.voidptr(types.int64), codegen
 
 
-@njit(**JIT)
+# (signatures given: else a version for each slot number, a literal at every call)
+@njit(types.float64[::1](types.int64[:, ::1], types.int64), **JIT)
 def _f1(table, slot):
     return carray(_pointer(table[slot, 0]), (table[slot, 1],), np.float64)
 
 
-@njit(**JIT)
+@njit(types.float64[:, ::1](types.int64[:, ::1], types.int64), **JIT)
 def _f2(table, slot):
     return carray(_pointer(table[slot, 0]), (table[slot, 1], table[slot, 2]), np.float64)
 
 
-@njit(**JIT)
+@njit(types.int64[::1](types.int64[:, ::1], types.int64), **JIT)
 def _i1(table, slot):
     return carray(_pointer(table[slot, 0]), (table[slot, 1],), np.int64)
 
 
-@njit(**JIT)
-def robot_tick_table(t_s, force_wake, after_step, table, efc_force, n, phase, may_wake=True) -> int:
+# One signature for every caller (run_ticks' two calls and Python's after a wake): left to itself numba
+# compiles a version per call site's literal arguments, three copies of the whole tick (~7 s of compile).
+@njit(types.int64(types.float64, types.boolean, types.boolean, types.int64[:, ::1], types.float64[::1], types.int64,
+                  types.int64, types.boolean), **JIT)
+def robot_tick_table(t_s, force_wake, after_step, table, efc_force, n, phase, may_wake) -> int:
     """robot_tick on the arrays of a TickArrays table."""
     eq_active = carray(_pointer(table[S_EQ_ACTIVE, 0]), (table[S_EQ_ACTIVE, 1],), np.bool_)
     return robot_tick(t_s, force_wake, after_step, _f1(table, S_QPOS), _f1(table, S_QVEL), _f2(table, S_SITE_XPOS),
@@ -271,9 +275,9 @@ def run_ticks(table, mj, loop, max_t_s, dt_s, force_wake, tf_every_ticks, person
             efc_force = carray(_pointer(_field(mj, M_EFC_FORCE, np.int64)), (_field(mj, M_NEFC, np.int32),), np.float64)
             after_step = loop[L_AFTER_STEP] != 0
             if after_step and (loop[L_ENDED] != 0 or t >= max_t_s):
-                return robot_tick_table(t, True, True, table, efc_force, loop[L_N], 0) | END
+                return robot_tick_table(t, True, True, table, efc_force, loop[L_N], 0, True) | END
             loop[L_STAGE] = STAGE_COMMANDED
-            status = robot_tick_table(t, force_wake, after_step, table, efc_force, loop[L_N], loop[L_PHASE])
+            status = robot_tick_table(t, force_wake, after_step, table, efc_force, loop[L_N], loop[L_PHASE], True)
             if status:
                 return status
         elif stage == STAGE_COMMANDED:
