@@ -559,9 +559,6 @@ def test_a_schema_2_file_with_state_blocks_still_reads(tmp_path):
 
 
 def test_transforms_are_encoded_as_protobuf_would():
-    from foxglove_schemas_protobuf.FrameTransforms_pb2 import FrameTransforms
-    from google.protobuf.timestamp_pb2 import Timestamp
-
     rng = np.random.default_rng(2)
     # stamps of every length (none, nanos, seconds and nanos, seconds alone), messages with and without zeros
     t = np.array([0.0, 0.033, 1.5, 12.345678, 0.0, 0.066, 3.0, 150.0, 0.099])
@@ -570,7 +567,15 @@ def test_transforms_are_encoded_as_protobuf_would():
     p[1, 0, 2] = 0.0  # zeros (left out of proto3) and a negative zero (kept)
     q[2, 1, :] = [1.0, 0.0, 0.0, -0.0]
     p[8, 2, :] = 0.0
-    names = ("link1", "fork", "head")
+    long_name = "a_frame_whose_name_makes_its_payload_need_two_length_bytes" * 2  # (encoded frame by frame)
+    for names in [("link1", "fork", "head"), ("link1", long_name, "head")]:
+        _assert_transforms_encoded_as_protobuf(t, names, p, q)
+
+
+def _assert_transforms_encoded_as_protobuf(t, names, p, q):
+    from foxglove_schemas_protobuf.FrameTransforms_pb2 import FrameTransforms
+    from google.protobuf.timestamp_pb2 import Timestamp
+
     for m, data in enumerate(encode_frame_transforms(t, "world", names, p, q)):
         ns = int(round(t[m] * 1e9))
         msg = FrameTransforms()

@@ -56,47 +56,37 @@ def encode_frame_transforms(t_s: np.ndarray, parent: str, names: tuple[str, ...]
     p_m = np.asarray(p_m, dtype=float)
     frames = [_field(2, parent.encode()) + _field(3, name.encode()) for name in names]
     vec, rot = _tagged_doubles(p_m), _tagged_doubles(xyzw)  # (M, K, 3, 9), (M, K, 4, 9)
-    vec_kept, rot_kept = p_m.view(np.uint64) != 0, xyzw.view(np.uint64) != 0
-    dense = vec_kept.all(axis=-1) & rot_kept.all(axis=-1)
-    # a frame's body: translation (field 4, 27 bytes) then rotation (field 5, 36 bytes), 67 bytes in all
-    M, K = p_m.shape[:2]
-    bodies = np.empty((M, K, 67), dtype=np.uint8)
-    bodies[..., 0:2] = (0x22, 27)
-    bodies[..., 2:29] = vec.reshape(M, K, 27)
-    bodies[..., 29:31] = (0x2A, 36)
-    bodies[..., 31:67] = rot.reshape(M, K, 36)
+    kept = np.concatenate([p_m.view(np.uint64) != 0, xyzw.view(np.uint64) != 0], axis=-1)  # (M, K, 7)
     stamps = [_field(1, _timestamp(t)) for t in np.asarray(t_s, dtype=float).tolist()]
+    M, K = p_m.shape[:2]
     messages: list[bytes | None] = [None] * M
-    # Messages whose frames are all dense are laid out alike but for their stamp's length: one array
-    # per stamp length, a row per message (each frame's payload under 128 bytes: a 1-byte length).
-    by_stamp_len: dict[int, list[int]] = {}
-    for m in np.flatnonzero(dense.all(axis=1)).tolist():
-        by_stamp_len.setdefault(len(stamps[m]), []).append(m)
-    frame_lens = [len(f) for f in frames]
-    for S, ms in by_stamp_len.items():
-        sizes = [S + F + 67 for F in frame_lens]
+    # Messages with the same stamp length and the same values left out are laid out alike: one array
+    # per such layout, a row per message (while each frame's payload is under 128 bytes: a 1-byte length).
+    layouts: dict[tuple[int, bytes], list[int]] = {}
+    for m, key in enumerate(np.packbits(kept.reshape(M, -1), axis=1)):
+        layouts.setdefault((len(stamps[m]), key.tobytes()), []).append(m)
+    for (S, _), ms in layouts.items():
+        keep_v, keep_r = kept[ms[0], :, :3], kept[ms[0], :, 3:]
+        sizes = [S + len(f) + 4 + 9 * int(kv.sum() + kr.sum()) for f, kv, kr in zip(frames, keep_v, keep_r)]
         if max(sizes, default=0) >= 128:
             continue
-        row = sum(2 + z for z in sizes)
-        out = np.empty((len(ms), row), dtype=np.uint8)
+        out = np.empty((len(ms), sum(2 + z for z in sizes)), dtype=np.uint8)
         stamp = np.frombuffer(b"".join(stamps[m] for m in ms), dtype=np.uint8).reshape(len(ms), S)
         at = 0
-        for k, (frame, F, z) in enumerate(zip(frames, frame_lens, sizes)):
-            out[:, at:at + 2] = (0x0A, z)
-            out[:, at + 2:at + 2 + S] = stamp
-            out[:, at + 2 + S:at + 2 + S + F] = np.frombuffer(frame, dtype=np.uint8)
-            out[:, at + 2 + S + F:at + 2 + z] = bodies[ms, k]
-            at += 2 + z
-        data = out.tobytes()
+        for k, (frame, z) in enumerate(zip(frames, sizes)):
+            v, r = vec[ms, k][:, keep_v[k]].reshape(len(ms), -1), rot[ms, k][:, keep_r[k]].reshape(len(ms), -1)
+            parts = [(0x0A, z), stamp, np.frombuffer(frame, dtype=np.uint8), (0x22, v.shape[1]), v, (0x2A, r.shape[1]), r]
+            for part in parts:
+                width = np.shape(part)[-1]
+                out[:, at:at + width] = part
+                at += width
+        data, row = out.tobytes(), out.shape[1]
         for i, m in enumerate(ms):
             messages[m] = data[i * row:(i + 1) * row]
-    for m in (m for m in range(M) if messages[m] is None):  # a zero left out, or a long frame: frame by frame
+    for m in (m for m in range(M) if messages[m] is None):  # a long frame: frame by frame
         parts = []
         for k, frame in enumerate(frames):
-            if dense[m, k]:
-                body = bodies[m, k].tobytes()
-            else:
-                body = (_field(4, vec[m, k][vec_kept[m, k]].tobytes()) + _field(5, rot[m, k][rot_kept[m, k]].tobytes()))
+            body = _field(4, vec[m, k][kept[m, k, :3]].tobytes()) + _field(5, rot[m, k][kept[m, k, 3:]].tobytes())
             payload = stamps[m] + frame + body
             parts.append(b"\x0a" + varint(len(payload)) + payload)
         messages[m] = b"".join(parts)
