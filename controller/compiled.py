@@ -43,11 +43,16 @@ CONTROL_LAYOUT = _offsets((
     ("q_posture", (7,)), ("N_null", (7, 7)), ("ft_bias", (6,)), ("tau_Nm", (7,)), ("impedance", (8,)),
     # payload mass [kg], tared (0/1), ticks of the posture projector, control period [s], safety limit [N],
     # the next time the phase machine wants a turn [s], the plan's start [s] and sample period [s],
-    # watching for the bite (0/1) and its force threshold [N]
-    ("scalars", (10,)),
+    # watching for the bite (0/1) and its force threshold [N], the rest window (a tick at t_s takes a
+    # rest sample for the next tare if t_s - ref >= from: ref [s], from [s]) and the samples taken
+    ("scalars", (13,)),
+    # the rest samples the compiled ticks took since the phase machine's last turn: F/T reading (6), R_world_ft (9)
+    ("rest_samples", (128, 15)),
 ))
 CONTROL_SIZE = max(stop for stop in (v[1] for v in CONTROL_LAYOUT.values()))
-S_MASS, S_TARED, S_TICKS, S_DT, S_LIMIT, S_WAKE, S_TRAJ_T0, S_TRAJ_DT, S_BITE_WATCH, S_BITE_N = range(10)
+(S_MASS, S_TARED, S_TICKS, S_DT, S_LIMIT, S_WAKE, S_TRAJ_T0, S_TRAJ_DT, S_BITE_WATCH, S_BITE_N, S_REST_REF, S_REST_FROM,
+ S_REST_N) = range(13)
+REST_CAPACITY = CONTROL_LAYOUT["rest_samples"][2][0]
 # pack_trajectory's columns: p (3), v (3), w (3), q_wrist (2), R row-major (9), quat wxyz (4)
 TRAJ_COLUMNS = 24
 
@@ -59,6 +64,7 @@ class ControlArrays:
         self.buffer = np.zeros(CONTROL_SIZE)
         for name, (start, stop, shape) in CONTROL_LAYOUT.items():
             setattr(self, name, self.buffer[start:stop].reshape(shape))
+        self.scalars[S_REST_FROM] = np.inf  # no rest window
 
 
 def impedance_vector(params: ImpedanceParams) -> np.ndarray:
@@ -271,7 +277,7 @@ def _view(name: str) -> tuple[int, int]:
 _TD, _VD, _QWT, _QD = _view("T_desired"), _view("v_desired"), _view("q_wrist_target"), _view("quat_desired_wxyz")
 _KP, _KI, _INT, _WEXT = _view("kP"), _view("kI"), _view("integral_mouth_Ns"), _view("wrench_ext_world")
 _RM, _QP, _NN, _BIAS = _view("R_world_mouth"), _view("q_posture"), _view("N_null"), _view("ft_bias")
-_TAU, _IMP, _SC = _view("tau_Nm"), _view("impedance"), _view("scalars")
+_TAU, _IMP, _SC, _REST = _view("tau_Nm"), _view("impedance"), _view("scalars"), _view("rest_samples")
 WAKE = 1  # control_step's return: the phase machine must run this tick (time, or the force limit)
 
 
@@ -282,9 +288,11 @@ def control_step(ctl, t_s, q_rad, dq_rad_s, T_world_fork, J_world_fork, v_world_
     stop's check, the plan's set point and the torques into ctl's tau_Nm.
 
     Returns WAKE, with only the wrench updated, when the phase machine must run first: its wake
-    time has come, the force is past the safety limit once the sensor is tared, or (while it
-    watches for the bite) the mouth-frame vertical force is past the bite threshold. With
-    `may_wake` False it runs the tick whatever (after the phase machine's turn)."""
+    time has come, the force is past the safety limit once the sensor is tared, (while it watches
+    for the bite) the mouth-frame vertical force is past the bite threshold, or the rest samples
+    are full. In the rest window it keeps the tick's reading for the next tare, as the phase
+    machine would (FeedingController.rest_window). With `may_wake` False it runs the tick whatever
+    (after the phase machine's turn, which took any sample itself)."""
     sc = ctl[_SC[0]:_SC[1]]
     wext = ctl[_WEXT[0]:_WEXT[1]]
     if may_wake:  # (after the phase machine's turn, its wrench estimate of this tick stands)
@@ -297,6 +305,14 @@ def control_step(ctl, t_s, q_rad, dq_rad_s, T_world_fork, J_world_fork, v_world_
             R = ctl[_RM[0]:_RM[1]]
             if abs(R[1] * wext[0] + R[4] * wext[1] + R[7] * wext[2]) > sc[S_BITE_N]:
                 return WAKE
+        if t_s - sc[S_REST_REF] >= sc[S_REST_FROM]:
+            n = int(sc[S_REST_N])
+            if n == REST_CAPACITY:
+                return WAKE
+            sample = ctl[_REST[0] + 15 * n:_REST[0] + 15 * (n + 1)]
+            sample[:6] = ft_reading
+            sample[6:] = R_world_ft.ravel()
+            sc[S_REST_N] = n + 1
     T_des = ctl[_TD[0]:_TD[1]].reshape((4, 4))
     v_des = ctl[_VD[0]:_VD[1]]
     k = sample_index(t_s - sc[S_TRAJ_T0], sc[S_TRAJ_DT], traj.shape[0])

@@ -12,8 +12,9 @@ import math
 import numpy as np
 
 from controller.bite_detection import bite_detected
-from controller.compiled import (S_BITE_N, S_BITE_WATCH, S_DT, S_LIMIT, S_MASS, S_TARED, S_TICKS, S_TRAJ_DT, S_TRAJ_T0,
-                                 S_WAKE, TRAJ_COLUMNS, ControlArrays, impedance_vector, pack_trajectory)
+from controller.compiled import (S_BITE_N, S_BITE_WATCH, S_DT, S_LIMIT, S_MASS, S_REST_FROM, S_REST_N, S_REST_REF,
+                                 S_TARED, S_TICKS, S_TRAJ_DT, S_TRAJ_T0, S_WAKE, TRAJ_COLUMNS, ControlArrays,
+                                 impedance_vector, pack_trajectory)
 from controller.config import ControllerParams, MethodConfig, gains_6
 from controller.kinematics import (ForkChain, R_world_flange_facing, T_flange_fork, forward_kinematics,
                                    wrist_for_fork_pitch)
@@ -96,6 +97,7 @@ class FeedingController:
         self.plan_times: list[float] = []
         self._traj_t0 = 0.0
         self._phase_t0 = 0.0
+        self._confirmed = False  # the proctor has confirmed the current phase
         self._face_attempts = 0
         self.food_scan: FoodScan | None = None
         self.mouth: MouthEstimate | None = None
@@ -122,6 +124,7 @@ class FeedingController:
     def _enter(self, phase: Phase, t: float) -> None:
         self.phase = phase
         self._phase_t0 = t
+        self._confirmed = False
         self._event(t, "phase", phase.value, phase=phase.value)
 
     def _plan(self, segments, t: float) -> None:
@@ -174,25 +177,47 @@ class FeedingController:
         Two ticks early, so float rounding never makes a loop miss the tick a condition turns true."""
         tp, phase, margin = self.params.trajectory, self.phase, 2.0 * self.dt_s
         end = self._traj_t0 + (self.trajectory.duration_s if self.trajectory is not None else 0.0)
-        if phase in (Phase.SCAN_MOVE, Phase.FACE_MOVE, Phase.ENTRY, Phase.EXIT):
+        if phase in (Phase.SCAN_MOVE, Phase.FACE_MOVE, Phase.ENTRY, Phase.EXIT, Phase.APPROACH):
             return end - margin
-        if phase == Phase.APPROACH:  # its last TARE_WINDOW_S collects rest samples
-            return end - TARE_WINDOW_S - margin
-        if phase == Phase.SCAN:
+        if phase in (Phase.SCAN, Phase.FACE_DETECT):
             return self._phase_t0 + tp.capture_settle_s - margin
-        if phase == Phase.FACE_DETECT:
-            return self._phase_t0 + tp.capture_settle_s - TARE_WINDOW_S - margin
+        if phase == Phase.CONFIRM_SCAN and self._confirmed:  # then the tare, at the end of its rest window
+            return self._phase_t0 + TARE_WINDOW_S - margin
         if phase == Phase.WAIT_BITE and self.bite_time_s is None:  # the bite itself wakes it (bite watch)
             return self._phase_t0 + self.method.bite_timeout_s - margin
         if phase == Phase.WAIT_BITE and self.method.exit_on == ExitTrigger.BITE:
             return self.bite_time_s + self.method.exit_delay_s - margin
         return -np.inf  # confirmations, and waiting for the person to let go of the food, watch every tick
 
+    def rest_window(self) -> tuple[float, float]:
+        """(ref, from): a tick at t_s keeps its F/T reading for the next tare if t_s - ref >= from (the
+        last TARE_WINDOW_S before a tare, the robot at rest); from = inf outside such a window."""
+        if self.phase == Phase.CONFIRM_SCAN:
+            return self._phase_t0, TARE_WINDOW_S * 0.5
+        if self.phase == Phase.FACE_DETECT:
+            return self._phase_t0, self.params.trajectory.capture_settle_s - TARE_WINDOW_S
+        if self.phase == Phase.APPROACH:
+            return self._traj_t0, self.trajectory.duration_s - TARE_WINDOW_S
+        return 0.0, np.inf
+
+    def _take_rest_sample(self, state: RobotState) -> None:
+        ref, start = self.rest_window()
+        if state.t_s - ref >= start:
+            self.wrench.add_rest_sample(state.wrench_ft_sensor, state.R_world_ft)
+
+    def _take_compiled_rest_samples(self) -> None:
+        """The rest samples the compiled ticks took since the last turn, in their order, before this turn's."""
+        sc = self.arrays.scalars
+        for sample in self.arrays.rest_samples[:int(sc[S_REST_N])]:
+            self.wrench.add_rest_sample(sample[:6], sample[6:].reshape(3, 3))
+        sc[S_REST_N] = 0.0
+
     def sync_arrays(self) -> None:
-        """Write the phase machine's scalars (payload, tare, wake time, plan timing) into `arrays`."""
+        """Write the phase machine's scalars (payload, tare, wake time, plan timing, rest window) into `arrays`."""
         sc = self.arrays.scalars
         sc[S_MASS], sc[S_TARED] = self.wrench.payload_mass_kg, float(self.wrench.tared)
         sc[S_WAKE], sc[S_TRAJ_T0] = self.next_wake_s(), self._traj_t0
+        sc[S_REST_REF], sc[S_REST_FROM] = self.rest_window()
         sc[S_TRAJ_DT] = self.trajectory.dt_s if self.trajectory is not None else 1.0
         sc[S_BITE_WATCH] = float(self.phase == Phase.WAIT_BITE and self.bite_time_s is None)
 
@@ -222,6 +247,7 @@ class FeedingController:
         phases' logic; returns the capture to request, if any. (`step` then commands; a compiled
         loop may command itself from `arrays`, `hold_command` when stopped.)"""
         t = state.t_s
+        self._take_compiled_rest_samples()
         self.wrench_ext_world = self.wrench.external_wrench_world(state.wrench_ft_sensor, state.R_world_ft)
         request = None
         if state.estop and self.phase != Phase.ESTOP:
@@ -292,8 +318,8 @@ class FeedingController:
     def _on_confirm_scan(self, state: RobotState, in_phase: float) -> str | None:
         t = state.t_s
         tp = self.params.trajectory
-        if in_phase >= TARE_WINDOW_S * 0.5:
-            self.wrench.add_rest_sample(state.wrench_ft_sensor, state.R_world_ft)
+        self._take_rest_sample(state)
+        self._confirmed = self._confirmed or state.confirmed
         if state.confirmed and in_phase >= TARE_WINDOW_S:
             self.wrench.tare(remember_for_calibration=True)
             self.reactivity.reset()
@@ -332,9 +358,7 @@ class FeedingController:
     def _on_face_detect(self, state: RobotState, in_phase: float) -> str | None:
         t = state.t_s
         tp = self.params.trajectory
-        at_rest_window = in_phase >= tp.capture_settle_s - TARE_WINDOW_S
-        if at_rest_window:
-            self.wrench.add_rest_sample(state.wrench_ft_sensor, state.R_world_ft)
+        self._take_rest_sample(state)
         if state.capture is not None and state.capture.kind == "face":
             est = perceive_mouth(state.capture)
             self._face_attempts += 1
@@ -363,8 +387,7 @@ class FeedingController:
 
     def _on_approach(self, state: RobotState, in_phase: float) -> str | None:
         t = state.t_s
-        if t - self._traj_t0 >= self.trajectory.duration_s - TARE_WINDOW_S:
-            self.wrench.add_rest_sample(state.wrench_ft_sensor, state.R_world_ft)
+        self._take_rest_sample(state)
         if self._traj_done(t):
             self.wrench.tare()
             self.reactivity.reset()

@@ -17,14 +17,19 @@ def external_wrench_world(reading_ft: np.ndarray, bias_ft: np.ndarray, R_world_f
                           payload_mass_kg: np.ndarray | float) -> np.ndarray:
     """External wrench (..., 6) [N, N m] on the fork, world axes, from readings (..., 6) in the
     sensor frame, their bias (..., 6), the sensor's orientation (..., 3, 3) and the payload mass
-    (...): R (r_f - b_f - R^T m g) and R (r_t - b_t). Broadcasts over the leading axes; for one
-    reading it gives the bits of the 3 x 3 products (stacked matmul keeps their summation order)."""
+    (...): R (r_f - b_f - R^T m g) and R (r_t - b_t), gravity along world -z. Broadcasts over the
+    leading axes, with the same bits for one reading as for many, and as controller.compiled's twin."""
     r = np.asarray(reading_ft, dtype=float) - bias_ft
     R = np.asarray(R_world_ft, dtype=float)
-    weight_world = np.asarray(payload_mass_kg, dtype=float)[..., None, None] * GRAVITY_WORLD_M_S2[:, None]
-    weight_ft = (np.swapaxes(R, -1, -2) @ weight_world)[..., 0]
-    force = (R @ (r[..., :3] - weight_ft)[..., None])[..., 0]
-    return np.concatenate([force, (R @ r[..., 3:, None])[..., 0]], axis=-1)
+    weight_z = GRAVITY_WORLD_M_S2[2] * np.asarray(payload_mass_kg, dtype=float)[..., None]
+    force_ft = r[..., :3] - R[..., 2, :] * weight_z  # R^T (m g) = m g_z R[2, :]
+    return np.concatenate([_rotate(R, force_ft), _rotate(R, r[..., 3:])], axis=-1)
+
+
+def _rotate(R: np.ndarray, v: np.ndarray) -> np.ndarray:
+    """R v for (..., 3, 3) and (..., 3), each row's products summed left to right: the order of the
+    compiled tick (a BLAS product's order, and so its last bit, depends on the CPU's kernel)."""
+    return R[..., 0] * v[..., 0, None] + R[..., 1] * v[..., 1, None] + R[..., 2] * v[..., 2, None]
 
 
 class WrenchEstimator:

@@ -60,6 +60,10 @@ def test_the_compiled_loop_commands_what_the_python_loop_commands():
     assert [e.kind for e in controller.events] == [e.kind for e in ref.events]
     assert [e.t_s for e in controller.events] == [e.t_s for e in ref.events]
     assert controller.phase == ref.phase
+    # the tares' rest samples, taken by the compiled ticks between the phase machine's turns, are the
+    # Python loop's: the same bias and payload mass (a sample missed or doubled moves them by the noise)
+    np.testing.assert_allclose(controller.wrench.bias, ref.wrench.bias, atol=1e-9, rtol=0)
+    assert controller.wrench.payload_mass_kg == pytest.approx(ref.wrench.payload_mass_kg, abs=1e-9)
 
 
 def test_a_trial_gives_the_same_bytes_alone_in_a_new_process_and_after_other_trials(tmp_path):

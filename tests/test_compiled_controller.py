@@ -10,7 +10,7 @@ from controller.feeding_controller import NULL_SPACE_REFRESH_TICKS, FeedingContr
 from controller.kinematics import load_fork_chain
 from controller.reactive_impedance import ForceReactivity, impedance_wrench, null_space_projector
 from controller.transforms import orientation_error, rot_x, rot_z
-from controller.wrench_estimation import WrenchEstimator
+from controller.wrench_estimation import WrenchEstimator, external_wrench_world
 
 TOL = 1e-9
 
@@ -70,6 +70,25 @@ def test_reactivity_projector_and_wrench_estimate_match_the_reference(seed):
     out = np.empty(6)
     compiled.external_wrench_world(reading, estimator.bias, R, estimator.payload_mass_kg, out)
     np.testing.assert_allclose(out, estimator.external_wrench_world(reading, R), atol=TOL)
+
+
+def test_the_compiled_wrench_estimate_has_the_bits_of_the_reference():
+    """The phase machine's wrench (numpy, at its turns) and the compiled tick's (between them) are
+    the same numbers, so a tick gives the same result whichever side estimates it; one reading and
+    a batch of them too (the reader derives the logged wrench in batches)."""
+    from scipy.spatial.transform import Rotation
+
+    rng = np.random.default_rng(7)
+    n = 2000
+    R = Rotation.random(n, random_state=8).as_matrix()
+    readings, biases = rng.normal(0, 5, (n, 6)), rng.normal(0, 0.3, (n, 6))
+    masses = rng.uniform(0.0, 0.05, n)
+    batch = external_wrench_world(readings, biases, R, masses)
+    out = np.empty(6)
+    for k in range(n):
+        compiled.external_wrench_world(readings[k], biases[k], np.ascontiguousarray(R[k]), float(masses[k]), out)
+        single = external_wrench_world(readings[k], biases[k], R[k], float(masses[k]))
+        assert out.tobytes() == single.tobytes() == batch[k].tobytes(), k
 
 
 def test_control_step_gives_the_reference_torques_on_recorded_states(gt_states):
