@@ -1,7 +1,8 @@
 """Steps per second of the closed-loop trial (controller at 1 kHz, logging on) against raw mj_step
 of the same scene, measured in the same run; prints both and their ratio. The trials after the
 first reuse what a process builds once (compiled kernels, models, renderers, dlib); the median
-hides the first trial's one-off costs.
+hides the first trial's one-off costs. Each trial is set against the mean of raw runs right before
+and right after it: the host's speed drifts by tens of percent within seconds.
 
     .venv/bin/python benchmarks/trial_speed.py [--repeats 3]
 """
@@ -51,13 +52,16 @@ def main() -> None:
     args = parser.parse_args()
     with tempfile.TemporaryDirectory() as tmp:
         loop, raw = [], []
+        n = 20_000  # (about a trial's steps, for the first raw run)
         for r in range(args.repeats):
+            before = raw_mj_step_rate(n)
             rate, n = closed_loop_rate(Path(tmp), r, args.perception)
             loop.append(rate)
-            raw.append(raw_mj_step_rate(n))
+            raw.append((before + raw_mj_step_rate(n)) / 2.0)
         size = np.mean([p.stat().st_size for p in Path(tmp).glob("*.mcap")])
     loop_rate, raw_rate = float(np.median(loop)), float(np.median(raw))
-    ratios = np.array(loop) / np.array(raw)  # each trial against the raw rate measured right after it
+    # each trial against the raw rate measured right before and right after it (the host's speed drifts)
+    ratios = np.array(loop) / np.array(raw)
     print(f"closed loop (control + person + logging): {loop_rate:9.0f} steps/s")
     print(f"raw mj_step, same scene:                  {raw_rate:9.0f} steps/s")
     print(f"ratio closed-loop / raw:                  {float(np.median(ratios)):9.3f}   "
