@@ -173,7 +173,8 @@ class FeedingController:
 
     def next_wake_s(self) -> float:
         """The earliest time at which the phase machine can act on its own clock: until then (short
-        of a capture, a confirmation or a force past the limit) `step` would only follow the plan.
+        of a capture, a confirmation or a force past the limit) `step` would only follow the plan
+        and, in the rest window, keep the tick's F/T reading (which the compiled tick does itself).
         Two ticks early, so float rounding never makes a loop miss the tick a condition turns true."""
         tp, phase, margin = self.params.trajectory, self.phase, 2.0 * self.dt_s
         end = self._traj_t0 + (self.trajectory.duration_s if self.trajectory is not None else 0.0)

@@ -38,7 +38,7 @@ def _imported(path: Path, module: str) -> set[str]:
     """Every module an import statement of `path` (anywhere in it) names, with each parent package."""
     package = module if path.name == "__init__.py" else module.rpartition(".")[0]
     names: set[str] = set()
-    for node in ast.walk(ast.parse(path.read_text())):
+    for node in ast.walk(ast.parse(path.read_bytes())):
         if isinstance(node, ast.Import):
             names.update(alias.name for alias in node.names)
         elif isinstance(node, ast.ImportFrom):

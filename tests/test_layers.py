@@ -66,3 +66,14 @@ def test_the_kernel_cache_key_changes_with_any_module_whose_constants_a_kernel_f
     cli = tree / "study" / "cli" / "common.py"
     cli.write_text(cli.read_text() + "\n# an edit\n")
     assert kernel_sources_sha256(tree) == changed
+
+
+def test_every_module_with_kernels_is_one_the_cache_key_starts_from():
+    """A kernel module left out of KERNEL_MODULES would leave its imports out of the cache key."""
+    from bitelab_data.jit import KERNEL_MODULES
+
+    root = Path(__file__).resolve().parent.parent
+    with_kernels = {".".join(path.relative_to(root).with_suffix("").parts)
+                    for package in ("sim", "controller", "study", "analysis") for path in (root / package).rglob("*.py")
+                    if "from bitelab_data.jit import JIT" in path.read_text()}
+    assert with_kernels and with_kernels == set(KERNEL_MODULES)

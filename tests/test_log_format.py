@@ -570,13 +570,17 @@ def test_transforms_are_encoded_as_protobuf_would():
     long_name = "a_frame_whose_name_makes_its_payload_need_two_length_bytes" * 2  # (encoded frame by frame)
     for names in [("link1", "fork", "head"), ("link1", long_name, "head")]:
         _assert_transforms_encoded_as_protobuf(t, names, p, q)
+    _assert_transforms_encoded_as_protobuf(t[:0], names, p[:0], q[:0])  # no sample (a trial declined at once)
+    _assert_transforms_encoded_as_protobuf(t, (), p[:, :0], q[:, :0])  # no body
 
 
 def _assert_transforms_encoded_as_protobuf(t, names, p, q):
     from foxglove_schemas_protobuf.FrameTransforms_pb2 import FrameTransforms
     from google.protobuf.timestamp_pb2 import Timestamp
 
-    for m, data in enumerate(encode_frame_transforms(t, "world", names, p, q)):
+    messages = encode_frame_transforms(t, "world", names, p, q)
+    assert len(messages) == len(t)
+    for m, data in enumerate(messages):
         ns = int(round(t[m] * 1e9))
         msg = FrameTransforms()
         for k, name in enumerate(names):

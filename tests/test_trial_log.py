@@ -116,11 +116,12 @@ def test_cli_trial_prints_the_timeline(tmp_path):
     assert out.exists()
 
 
-def test_a_declined_confirmation_aborts_the_trial_and_records_it(tmp_path):
+@pytest.mark.parametrize("stage", ["scan", "approach"])  # (declined at the scan: before any /tf sample)
+def test_a_declined_confirmation_aborts_the_trial_and_records_it(tmp_path, stage):
     path = tmp_path / "declined.mcap"
-    result = run_trial(TrialSpec("ours", "strawberry", 0), path, confirm=lambda stage: stage != "approach",
+    result = run_trial(TrialSpec("ours", "strawberry", 0), path, confirm=lambda asked: asked != stage,
                        perception="ground_truth")
-    assert result.outcome.outcome == "aborted" and "approach" in result.outcome.cause
+    assert result.outcome.outcome == "aborted" and stage in result.outcome.cause
     assert [e.detail for e in result.events if e.kind == "phase"][-1] == "aborted"
     _, metadata, messages = read_all(path)
     assert messages[TOPIC_OUTCOME][0]["outcome"] == "aborted"

@@ -63,7 +63,7 @@ def encode_frame_transforms(t_s: np.ndarray, parent: str, names: tuple[str, ...]
     # Messages with the same stamp length and the same values left out are laid out alike: one array
     # per such layout, a row per message (while each frame's payload is under 128 bytes: a 1-byte length).
     layouts: dict[tuple[int, bytes], list[int]] = {}
-    for m, key in enumerate(np.packbits(kept.reshape(M, -1), axis=1)):
+    for m, key in enumerate(np.packbits(kept.reshape(M, 7 * K), axis=1)):
         layouts.setdefault((len(stamps[m]), key.tobytes()), []).append(m)
     for (S, _), ms in layouts.items():
         keep_v, keep_r = kept[ms[0], :, :3], kept[ms[0], :, 3:]
