@@ -33,24 +33,24 @@ def replay_with_weld_loads(path: Path) -> tuple[object, float | None, list[tuple
     """Replay `path`; (outcome, time of the stop or None, [(t_s, axial_N, lateral_N, retention_N,
     contact force per CONTACT_GROUPS group (N), teeth hold the food)] per person turn)."""
     turns: list[tuple] = []
-    act_person = FeedingSim.act_person
+    respond = FeedingSim.respond_to_percept
 
-    def recording_act_person(sim: FeedingSim) -> None:  # before the turn: the loads of the step just taken
+    def recording_respond(sim: FeedingSim) -> None:  # before the turn: the loads of the step just taken
         d = sim.data
         f_fork = d.xmat[sim.ids.fork_body].reshape(3, 3).T @ sim.weld_force_world_N(sim.ids.eq_fork_food)
         turns.append((float(d.time), float(f_fork[2]), float(np.hypot(f_fork[0], f_fork[1])),
                       float(sim.arrays[SIM_LAYOUT["retention_N"][0]]), sim.contacts.totals_N.copy(), sim.food_in_teeth))
-        act_person(sim)
+        respond(sim)
 
     recorded = read_trial(path, topics=[TOPIC_EVENTS, TOPIC_EVENT_FIELDS])
     config = config_from_record(recorded, recorded.attachments, recorded.events)
-    FeedingSim.act_person = recording_act_person
+    FeedingSim.respond_to_percept = recording_respond
     try:
         with tempfile.TemporaryDirectory() as tmp:
             result = run_from_config(config, Path(tmp) / "replay.mcap")
             log = read_trial(Path(tmp) / "replay.mcap")
     finally:
-        FeedingSim.act_person = act_person
+        FeedingSim.respond_to_percept = respond
     stopped = np.flatnonzero(log.phase_names() == "safety_stop")
     t_stop = float(log.state["t_s"][stopped[0], 0]) if len(stopped) else None
     return result.outcome, t_stop, turns

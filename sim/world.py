@@ -37,7 +37,7 @@ LATERAL_RETENTION_FACTOR = 3.0
 RETENTION_SPREAD = 0.25
 LOWER_TEETH = ("lower_teeth",)
 SERVO_SPEED_LIMIT_RAD_S = 10.79  # XC330-M288-T no-load speed at 12 V
-# person_percept's fields as act_person reads them: the vectors' slices, the scalars in unpacking order
+# person_percept's fields as respond_to_percept reads them: the vectors' slices, the scalars in unpacking order
 _PERCEPT_TIP, _PERCEPT_FOOD, _PERCEPT_NECK = (slice(*kernels.PERCEPT_LAYOUT[name])
                                               for name in ("tip_mouth_m", "food_mouth_m", "neck_offset_m"))
 _PERCEPT_SCALARS = np.array([kernels.PERCEPT_LAYOUT[name][0] for name in (  # (an index array: a list is converted each turn)
@@ -173,7 +173,7 @@ class FeedingSim:
             m.actuator_forcerange[m.actuator(lip).id] = [-person.lip_press_N, person.lip_press_N]
         neck_z = m.actuator("neck_z_m").id
         m.actuator_forcerange[neck_z] = [-person.pull_max_N, person.pull_max_N]  # this person's pull strength
-        self._percept = np.zeros(kernels.PERCEPT_SIZE)  # kernels.person_percept's output
+        self.percept = np.zeros(kernels.PERCEPT_SIZE)  # kernels.person_percept's output, for the person's turn
         self.index = np.zeros(INDEX_SIZE, dtype=np.int64)
         self.arrays = np.zeros(SIM_SIZE)
         self._fill(self.index, INDEX_LAYOUT, arm_qadr=self.ids.arm_qadr, arm_dadr=self.ids.arm_dadr,
@@ -317,10 +317,16 @@ class FeedingSim:
     # ---------------------------------------------------------------- person
     def act_person(self) -> None:
         """The person's turn: it perceives the fork and the food and sets its servos' targets."""
-        ids, seen, ctrl, d = self.ids, self._percept, self._ctrl, self.data
-        kernels.person_percept(d.time, self._site_xpos, self._site_xmat, self._xpos, self._xmat, self._qpos, self._eq_active,
-                               self.index, self.arrays, self.bite_watch, self.contacts.current, seen)
-        v = seen.copy()  # (the percept's arrays are views of this turn's copy)
+        kernels.person_percept(self.data.time, self._site_xpos, self._site_xmat, self._xpos, self._xmat, self._qpos,
+                               self._eq_active, self.index, self.arrays, self.bite_watch, self.contacts.current,
+                               self.percept)
+        self.respond_to_percept()
+
+    def respond_to_percept(self) -> None:
+        """The person's turn on the percept already in `percept` (act_person's, or that of the trial
+        loop's kernel, which gathers it before it returns for the turn): decide, set the servos."""
+        ids, ctrl, d = self.ids, self._ctrl, self.data
+        v = self.percept.copy()  # (the percept's arrays are views of this turn's copy)
         food_top, speed, jaw, force, on_fork, upper, lower = v[_PERCEPT_SCALARS].tolist()
         percept = PersonPercept(
             t_s=d.time, p_mouth_fork_tip_m=v[_PERCEPT_TIP], p_mouth_food_m=v[_PERCEPT_FOOD], food_top_mouth_m=food_top,

@@ -33,7 +33,7 @@ from controller.compiled import WAKE, control_step
 from controller.feeding_controller import NULL_SPACE_REFRESH_TICKS, FeedingController
 from controller.types import AbortCause, Phase
 from sim.kernels import (BW_BOTH_TEETH, BW_CLOSING, BW_LOWER_TEETH, BW_UPPER_TEETH, INDEX_LAYOUT, SIM_LAYOUT, actuate,
-                         check_welds, contact_totals, read_sensors, watch_food_teeth)
+                         check_welds, contact_totals, person_percept, read_sensors, watch_food_teeth)
 from sim.mj_layout import checked_offsets, mj_step_address
 from sim.experience import AFTER_STOP_WINDOW_DELAY_S
 from sim.world import FeedingSim
@@ -153,11 +153,11 @@ def apply_command(t_s, tau_Nm, q_wrist_target, ctrl, sim_index, sim_arrays, ctl,
 SLOTS = ("qpos", "qvel", "site_xpos", "site_xmat", "xanchor", "xaxis", "xpos", "xmat", "xquat", "sensordata", "ctrl",
          "eq_active", "sim_index", "sim_arrays", "noise", "noise_pos", "ctl", "traj", "rows", "record_index",
          "contact_is_robot", "contact_group", "contact_totals", "contact_peak", "contact_impulse", "contact_current",
-         "contact_window_peak", "teeth_of_geom", "bite_watch", "tf_t", "tf_p", "tf_q", "tf_body")
+         "contact_window_peak", "teeth_of_geom", "bite_watch", "tf_t", "tf_p", "tf_q", "tf_body", "percept")
 (S_QPOS, S_QVEL, S_SITE_XPOS, S_SITE_XMAT, S_XANCHOR, S_XAXIS, S_XPOS, S_XMAT, S_XQUAT, S_SENSORDATA, S_CTRL,
  S_EQ_ACTIVE, S_SIM_INDEX, S_SIM_ARRAYS, S_NOISE, S_NOISE_POS, S_CTL, S_TRAJ, S_ROWS, S_RECORD_INDEX,
  S_CONTACT_IS_ROBOT, S_CONTACT_GROUP, S_CONTACT_TOTALS, S_CONTACT_PEAK, S_CONTACT_IMPULSE, S_CONTACT_CURRENT,
- S_CONTACT_WINDOW_PEAK, S_TEETH_OF_GEOM, S_BITE_WATCH, S_TF_T, S_TF_P, S_TF_Q, S_TF_BODY) = range(len(SLOTS))
+ S_CONTACT_WINDOW_PEAK, S_TEETH_OF_GEOM, S_BITE_WATCH, S_TF_T, S_TF_P, S_TF_Q, S_TF_BODY, S_PERCEPT) = range(len(SLOTS))
 
 
 class TickArrays:
@@ -206,13 +206,18 @@ def _i1(table, slot):
     return carray(_pointer(table[slot, 0]), (table[slot, 1],), np.int64)
 
 
+@njit(types.boolean[::1](types.int64[:, ::1], types.int64), **JIT)
+def _b1(table, slot):
+    return carray(_pointer(table[slot, 0]), (table[slot, 1],), np.bool_)
+
+
 # One signature for every caller (run_ticks' two calls and Python's after a wake): left to itself numba
 # compiles a version per call site's literal arguments, three copies of the whole tick (~7 s of compile).
 @njit(types.int64(types.float64, types.boolean, types.boolean, types.int64[:, ::1], types.float64[::1], types.int64,
                   types.int64, types.boolean), **JIT)
 def robot_tick_table(t_s, force_wake, after_step, table, efc_force, n, phase, may_wake) -> int:
     """robot_tick on the arrays of a TickArrays table."""
-    eq_active = carray(_pointer(table[S_EQ_ACTIVE, 0]), (table[S_EQ_ACTIVE, 1],), np.bool_)
+    eq_active = _b1(table, S_EQ_ACTIVE)
     return robot_tick(t_s, force_wake, after_step, _f1(table, S_QPOS), _f1(table, S_QVEL), _f2(table, S_SITE_XPOS),
                       _f2(table, S_SITE_XMAT), _f2(table, S_XANCHOR), _f2(table, S_XAXIS), _f2(table, S_XPOS),
                       _f2(table, S_XMAT), _f2(table, S_XQUAT), _f1(table, S_SENSORDATA), _f1(table, S_CTRL), eq_active,
@@ -265,9 +270,10 @@ def record_poses(t_s, xpos, xquat, bodies, i, t_out, p_out, q_out) -> None:
 def run_ticks(table, mj, loop, max_t_s, dt_s, force_wake, tf_every_ticks, person_every_ticks) -> int:
     """The loop's ticks (run_closed_loop's, in the same order) from loop[L_STAGE] until Python has
     a turn: a robot_tick status (WAKE, WELD_EVENT, NOISE_LOW), PERSON (the person's turn, every
-    person_every_ticks) or END (the last command has been stepped). Returns the bits, with
-    loop[L_STAGE] where to resume. Every tf_every_ticks, before the step, the time and the tf_body
-    bodies' xpos and xquat go into row loop[L_TF_N] of tf_t, tf_p (K x 3 per row) and tf_q (K x 4)."""
+    person_every_ticks, its percept gathered into the percept slot) or END (the last command has
+    been stepped). Returns the bits, with loop[L_STAGE] where to resume. Every tf_every_ticks,
+    before the step, the time and the tf_body bodies' xpos and xquat go into row loop[L_TF_N] of
+    tf_t, tf_p (K x 3 per row) and tf_q (K x 4)."""
     while True:
         stage = loop[L_STAGE]
         if stage == STAGE_TICK:
@@ -292,7 +298,11 @@ def run_ticks(table, mj, loop, max_t_s, dt_s, force_wake, tf_every_ticks, person
             due = loop[L_PERSON_TICK] % person_every_ticks == 0 or _i1(table, S_BITE_WATCH)[BW_BOTH_TEETH] != 0
             loop[L_PERSON_TICK] += 1
             loop[L_STAGE] = STAGE_STEP
-            if due:
+            if due:  # (the person's percept gathered here: one call fewer from Python a turn)
+                person_percept(_field(mj, M_TIME, np.float64), _f2(table, S_SITE_XPOS), _f2(table, S_SITE_XMAT),
+                               _f2(table, S_XPOS), _f2(table, S_XMAT), _f1(table, S_QPOS), _b1(table, S_EQ_ACTIVE),
+                               _i1(table, S_SIM_INDEX), _f1(table, S_SIM_ARRAYS), _i1(table, S_BITE_WATCH),
+                               _f1(table, S_CONTACT_CURRENT), _f1(table, S_PERCEPT))
                 return PERSON
         else:
             _call_mj_step(mj[M_STEP], mj[M_MODEL], mj[M_DATA])
@@ -309,7 +319,7 @@ def run_ticks(table, mj, loop, max_t_s, dt_s, force_wake, tf_every_ticks, person
                                    np.float64)
                 current[0] = contact_totals(
                     words, mj[M_GEOM_COL], mj[M_EFC_COL], efc_force,
-                    carray(_pointer(table[S_CONTACT_IS_ROBOT, 0]), (table[S_CONTACT_IS_ROBOT, 1],), np.bool_),
+                    _b1(table, S_CONTACT_IS_ROBOT),
                     _i1(table, S_CONTACT_GROUP), _f1(table, S_CONTACT_TOTALS), _f1(table, S_CONTACT_PEAK),
                     _f1(table, S_CONTACT_WINDOW_PEAK), _f1(table, S_CONTACT_IMPULSE), dt_s)
                 watch_food_teeth(words, mj[M_GEOM_COL], _i1(table, S_TEETH_OF_GEOM), watch)
@@ -351,7 +361,7 @@ def run_closed_loop(sim: FeedingSim, robot: SimRobot, controller: FeedingControl
         rows=rows, record_index=record_index, contact_is_robot=meter.is_robot, contact_group=meter.group_of,
         contact_totals=meter.totals_N, contact_peak=meter.peak_N, contact_impulse=meter.impulse_Ns,
         contact_current=meter.current, contact_window_peak=meter.window_peak_N, teeth_of_geom=sim.teeth_of_geom,
-        bite_watch=sim.bite_watch, **_pose_arrays(m, tf_bodies, int(max_t_s / m.opt.timestep) // tf_every_ticks + 2))
+        bite_watch=sim.bite_watch, percept=sim.percept, **_pose_arrays(m, tf_bodies, int(max_t_s / m.opt.timestep) // tf_every_ticks + 2))
     table, mj = tick_arrays.table, mujoco_access(m, d)
     loop = np.zeros(8, dtype=np.int64)
     loop[[L_N, L_PERSON_TICK, L_PHASE, L_ENDED]] = (buf.n, sim.ticks_since_reset, phase_index[controller.phase.value],
@@ -372,7 +382,7 @@ def run_closed_loop(sim: FeedingSim, robot: SimRobot, controller: FeedingControl
             if status & NOISE_LOW:
                 tick_arrays.set("noise", sim.noise_block(grow=True))
             if status & PERSON:
-                sim.act_person()
+                sim.respond_to_percept()
             if status & WAKE:
                 t, n = d.time, int(loop[L_N])
                 state = robot.observe(sim.current_sensors(), last_request)
