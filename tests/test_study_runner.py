@@ -15,6 +15,7 @@ from pathlib import Path
 
 import pytest
 from conftest import tiny_protocol_toml
+from filelock import FileLock
 from typer.testing import CliRunner
 
 from study.cli import app
@@ -61,14 +62,21 @@ def kill_when(cmd: list[str], ready, timeout_s: float = 300) -> None:
         proc.wait()
 
 
-@pytest.fixture(scope="module")
+@pytest.fixture(scope="session")
 def straight(tmp_path_factory):
-    """The tiny study run straight through with --jobs 2."""
-    tmp = tmp_path_factory.mktemp("straight")
-    out = tmp / "study"
-    result = run_cli("study", "run", "--out", str(out), "--protocol", str(tiny_protocol(tmp)), "--seed", str(SEED),
-                     "--jobs", "2", "--yes")
-    assert result.exit_code == 0, result.output
+    """The tiny study run straight through with --jobs 2: once per test session, the first test
+    worker that needs it runs it and the others wait for it (tests only read it)."""
+    base = tmp_path_factory.getbasetemp()
+    shared = base.parent if os.environ.get("PYTEST_XDIST_WORKER") else base  # (the session's folder, above each worker's)
+    tmp, out = shared / "straight", shared / "straight" / "study"
+    with FileLock(str(shared / "straight.lock")):
+        if not (tmp / "done").exists():
+            shutil.rmtree(tmp, ignore_errors=True)
+            tmp.mkdir()
+            result = run_cli("study", "run", "--out", str(out), "--protocol", str(tiny_protocol(tmp)), "--seed",
+                             str(SEED), "--jobs", "2", "--yes")
+            assert result.exit_code == 0, result.output
+            (tmp / "done").touch()
     return out
 
 
