@@ -52,7 +52,7 @@ CONTROL_LAYOUT = _offsets((
 CONTROL_SIZE = max(stop for stop in (v[1] for v in CONTROL_LAYOUT.values()))
 (S_MASS, S_TARED, S_TICKS, S_DT, S_LIMIT, S_WAKE, S_TRAJ_T0, S_TRAJ_DT, S_BITE_WATCH, S_BITE_N, S_REST_REF, S_REST_FROM,
  S_REST_N) = range(13)
-REST_CAPACITY = CONTROL_LAYOUT["rest_samples"][2][0]
+REST_CAPACITY, REST_WIDTH = CONTROL_LAYOUT["rest_samples"][2]
 # pack_trajectory's columns: p (3), v (3), w (3), q_wrist (2), R row-major (9), quat wxyz (4)
 TRAJ_COLUMNS = 24
 
@@ -309,7 +309,7 @@ def control_step(ctl, t_s, q_rad, dq_rad_s, T_world_fork, J_world_fork, v_world_
             n = int(sc[S_REST_N])
             if n == REST_CAPACITY:
                 return WAKE
-            sample = ctl[_REST[0] + 15 * n:_REST[0] + 15 * (n + 1)]
+            sample = ctl[_REST[0] + REST_WIDTH * n:_REST[0] + REST_WIDTH * (n + 1)]
             sample[:6] = ft_reading
             sample[6:] = R_world_ft.ravel()
             sc[S_REST_N] = n + 1

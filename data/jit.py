@@ -21,7 +21,8 @@ from pathlib import Path
 import numba
 
 KERNEL_MODULES = ("sim.kernels", "controller.compiled", "study.trial.closed_loop", "study.log.state_planes")
-_PACKAGE_DIRS = {"sim": "sim", "controller": "controller", "study": "study", "analysis": "analysis", "bitelab_data": "data"}
+_PACKAGE_DIRS = {"sim": "sim", "controller": "controller", "study": "study", "analysis": "analysis",
+                 "bitelab_data": "data"}
 _ROOT = Path(__file__).resolve().parent.parent
 
 
@@ -36,7 +37,7 @@ def _source(module: str, root: Path) -> Path | None:
 
 def _imported(path: Path, module: str) -> set[str]:
     """Every module an import statement of `path` (anywhere in it) names, with each parent package."""
-    package = module if path.name == "__init__.py" else module.rpartition(".")[0]
+    package = (module if path.name == "__init__.py" else module.rpartition(".")[0]).split(".")
     names: set[str] = set()
     for node in ast.walk(ast.parse(path.read_bytes())):
         if isinstance(node, ast.Import):
@@ -44,7 +45,7 @@ def _imported(path: Path, module: str) -> set[str]:
         elif isinstance(node, ast.ImportFrom):
             base = node.module or ""
             if node.level:
-                base = ".".join(package.split(".")[:len(package.split(".")) - node.level + 1] + ([base] if base else []))
+                base = ".".join(package[:len(package) - node.level + 1] + ([base] if base else []))
             names.add(base)
             names.update(f"{base}.{alias.name}" for alias in node.names)  # (`from pkg import module`)
     parts = [name.split(".") for name in names]

@@ -40,8 +40,9 @@ SERVO_SPEED_LIMIT_RAD_S = 10.79  # XC330-M288-T no-load speed at 12 V
 # person_percept's fields as respond_to_percept reads them: the vectors' slices, the scalars in unpacking order
 _PERCEPT_TIP, _PERCEPT_FOOD, _PERCEPT_NECK = (slice(*kernels.PERCEPT_LAYOUT[name])
                                               for name in ("tip_mouth_m", "food_mouth_m", "neck_offset_m"))
-_PERCEPT_SCALARS = np.array([kernels.PERCEPT_LAYOUT[name][0] for name in (  # (an index array: a list is converted each turn)
-    "food_top_mouth_m", "tip_speed_m_s", "jaw_rad", "contact_N", "food_on_fork", "food_upper_teeth", "food_lower_teeth")])
+_PERCEPT_SCALARS = np.array([kernels.PERCEPT_LAYOUT[name][0] for name in (  # (an array: a list is converted each turn)
+    "food_top_mouth_m", "tip_speed_m_s", "jaw_rad", "contact_N", "food_on_fork", "food_upper_teeth",
+    "food_lower_teeth")])
 _NO_CONTACTS = np.zeros((0, 2), dtype=np.int32)  # watch_food_teeth's contacts after a step without any
 NOISE_BLOCK_TICKS = 8192  # F/T noise rows drawn at a time: ~8 s of readings, so a trial draws 3 or 4 blocks
 

@@ -67,7 +67,7 @@ def straight(tmp_path_factory):
     """The tiny study run straight through with --jobs 2: once per test session, the first test
     worker that needs it runs it and the others wait for it (tests only read it)."""
     base = tmp_path_factory.getbasetemp()
-    shared = base.parent if os.environ.get("PYTEST_XDIST_WORKER") else base  # (the session's folder, above each worker's)
+    shared = base.parent if os.environ.get("PYTEST_XDIST_WORKER") else base  # (the session's, above each worker's)
     tmp, out = shared / "straight", shared / "straight" / "study"
     with FileLock(str(shared / "straight.lock")):
         if not (tmp / "done").exists():

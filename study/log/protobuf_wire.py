@@ -75,8 +75,8 @@ def encode_frame_transforms(t_s: np.ndarray, parent: str, names: tuple[str, ...]
         at = 0
         for k, (frame, z) in enumerate(zip(frames, sizes)):
             v, r = vec[ms, k][:, keep_v[k]].reshape(len(ms), -1), rot[ms, k][:, keep_r[k]].reshape(len(ms), -1)
-            parts = [(0x0A, z), stamp, np.frombuffer(frame, dtype=np.uint8), (0x22, v.shape[1]), v, (0x2A, r.shape[1]), r]
-            for part in parts:
+            for part in ((0x0A, z), stamp, np.frombuffer(frame, dtype=np.uint8), (0x22, v.shape[1]), v,
+                         (0x2A, r.shape[1]), r):
                 width = np.shape(part)[-1]
                 out[:, at:at + width] = part
                 at += width

@@ -12,8 +12,9 @@ safety limit or, waiting for the bite, past the bite threshold), the person's tu
 `FeedingSim.person_every_ticks` ticks), a weld event, the F/T noise running low, the end. The
 viewers' transforms (the poses of named bodies every few ticks) are recorded by the kernel too.
 After `FeedingController.decide` (the plain-Python phase machine) the compiled tick commands from
-its state; a stop's hold command comes from Python (`apply_command`). The result is the same as calling `controller.step` and `robot.step` every
-tick (tests/test_closed_loop.py holds the two to each other).
+its state; a stop's hold command comes from Python (`apply_command`). The result is the same as
+calling `controller.step` and `robot.step` every tick (tests/test_closed_loop.py holds the two to
+each other).
 """
 
 from __future__ import annotations
@@ -361,7 +362,8 @@ def run_closed_loop(sim: FeedingSim, robot: SimRobot, controller: FeedingControl
         rows=rows, record_index=record_index, contact_is_robot=meter.is_robot, contact_group=meter.group_of,
         contact_totals=meter.totals_N, contact_peak=meter.peak_N, contact_impulse=meter.impulse_Ns,
         contact_current=meter.current, contact_window_peak=meter.window_peak_N, teeth_of_geom=sim.teeth_of_geom,
-        bite_watch=sim.bite_watch, percept=sim.percept, **_pose_arrays(m, tf_bodies, int(max_t_s / m.opt.timestep) // tf_every_ticks + 2))
+        bite_watch=sim.bite_watch, percept=sim.percept,
+        **_pose_arrays(m, tf_bodies, int(max_t_s / m.opt.timestep) // tf_every_ticks + 2))
     table, mj = tick_arrays.table, mujoco_access(m, d)
     loop = np.zeros(8, dtype=np.int64)
     loop[[L_N, L_PERSON_TICK, L_PHASE, L_ENDED]] = (buf.n, sim.ticks_since_reset, phase_index[controller.phase.value],
