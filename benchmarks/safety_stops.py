@@ -21,8 +21,8 @@ from scipy.spatial.transform import Rotation
 from study.log.reader import read_trial
 from study.session.runner import open_study, study_records
 
-# A jaw opened less than this is a closed mouth: an eighth of the smallest comfortable bite opening
-# participants draw (data/participants.toml [mouth] open_rad, min 0.4 rad).
+# A jaw opened less than this is a closed mouth: a quarter of the smallest bite opening (a 12 mm
+# blueberry with the smallest 4 mm margin of data/participants.toml [mouth] oversize_m: ~0.19 rad).
 CLOSED_JAW_RAD = 0.05
 # Ticks before the stop's row to search for the force that tripped it: the row before the stop's
 # alone read as low as 0.07 N in seeds 0-4 (the largest of the stop's row and the 3 before it was

@@ -38,7 +38,6 @@ _TRUST_FIELDS = (
 class PersonParams:
     """One participant, drawn from the priors in data/participants.toml."""
 
-    mouth_open_rad: float
     bite_latency_s: float
     bite_hold_s: float
     grip_N: float
@@ -67,8 +66,8 @@ class PersonParams:
         path = priors_path or data_path("participants.toml")
         priors = load_toml(path)
         mouth, head, trust = priors.get("mouth", {}), priors.get("head", {}), priors.get("trust", {})
+        rng.normal()  # the retired mouth.open_rad prior's draw: every draw after it stays as it was
         return PersonParams(
-            mouth_open_rad=_draw(mouth.get("open_rad"), rng, f"{path}: mouth.open_rad"),
             bite_latency_s=_draw(mouth.get("bite_latency_s"), rng, f"{path}: mouth.bite_latency_s"),
             bite_hold_s=_draw(mouth.get("bite_hold_s"), rng, f"{path}: mouth.bite_hold_s"),
             grip_N=_draw(mouth.get("grip_N"), rng, f"{path}: mouth.grip_N"),
@@ -203,7 +202,7 @@ class Person:
         self._retract_decided = False
         self.intent = ""  # "", "declined" or "early_retraction": why the person did not bite
         self.state = CLOSED
-        self._open_rad = params.mouth_open_rad  # the jaw's opening for this bite (chosen when the mouth opens)
+        self._open_rad = 0.0  # the jaw's opening for this bite (chosen when the mouth opens)
         self._inside_since: float | None = None
         self._clamped_at: float | None = None
         self._pulled_out_since: float | None = None  # the stuck bite's pull reached MAX_PULL_BACK_M
@@ -320,11 +319,16 @@ class Person:
                 self.state = OPEN
                 self._open_rad = self._opening_rad(percept)
 
+    @property
+    def jaw_opening_rad(self) -> float:
+        """The jaw's opening for this bite (0 until the mouth opens)."""
+        return self._open_rad
+
     def _opening_rad(self, percept: PersonPercept) -> float:
-        """The jaw's opening for the food coming: the comfortable opening, or the food's height (as seen)
-        plus the person's oversize margin at the incisors if that is wider, within the jaw's range."""
+        """The jaw's opening for the food coming: the food's height (as seen) plus the person's oversize
+        margin at the incisors, within the jaw's range."""
         for_food = (_food_height_m(percept) + self.params.mouth_oversize_m - self.INCISAL_GAP_M) / self.INCISOR_LEVER_M
-        return min(max(self.params.mouth_open_rad, for_food), self.MAX_JAW_OPEN_RAD)
+        return float(np.clip(for_food, 0.0, self.MAX_JAW_OPEN_RAD))
 
     def _on_open(self, percept: PersonPercept, seen: "_Seen") -> None:
         p, t, food = self.params, seen.t, seen.food

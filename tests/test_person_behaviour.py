@@ -43,7 +43,7 @@ def start_closing_pose(person: Person) -> tuple[float, float]:
     """start_closing, and the head's height (mouth y, without the sway) when the bite started."""
     t, head_y = 0.0, 0.0
     while person.state != MouthState.CLOSING:
-        head_y = person.act(percept(t, -0.015, jaw=person.params.mouth_open_rad)).neck_offset_m[1] - person.sway_m(t)[1]
+        head_y = person.act(percept(t, -0.015, jaw=person.jaw_opening_rad)).neck_offset_m[1] - person.sway_m(t)[1]
         t += DT
         assert t < 5.0, f"no bite within 5 s (state {person.state})"
     return t, head_y
@@ -60,7 +60,7 @@ def test_the_upper_lip_stays_up_through_the_bite_and_closes_as_the_fork_leaves()
     lips = []
     t = 0.0
     while person.state != MouthState.CLOSING:
-        lips.append(person.act(percept(t, -0.015, jaw=person.params.mouth_open_rad)).upper_lip_m)
+        lips.append(person.act(percept(t, -0.015, jaw=person.jaw_opening_rad)).upper_lip_m)
         t += DT
     assert max(lips) == min(lips) == 0.0  # no push on the fork while the food comes in ...
     assert run(person, t, t + 0.05, food_z=-0.015).upper_lip_m == 0.0  # ... nor while the jaw closes on it
@@ -99,7 +99,7 @@ def test_with_the_food_taken_the_head_keeps_still_until_the_fork_is_out():
 def test_the_jaw_closes_at_a_human_speed_not_in_one_step():
     person = calm_person(bite_latency_s=0.3)
     t = start_closing(person)
-    open_rad = person.params.mouth_open_rad
+    open_rad = person.jaw_opening_rad
     action = run(person, t, t + 0.1, food_z=-0.015, jaw=open_rad)
     # 0.1 s at 0.6 rad/s: 0.06 rad closed (~4 mm at the incisors), not straight to the closed jaw
     assert open_rad - action.jaw_target_rad == pytest.approx(Person.JAW_CLOSE_SPEED_RAD_S * 0.1, abs=0.005)
@@ -244,21 +244,22 @@ def test_a_stuck_bite_is_pulled_as_far_as_the_person_will_before_letting_go():
 def test_a_jaw_that_meets_the_food_late_still_rests_on_it_first():
     person = calm_person(bite_latency_s=0.3)
     t = start_closing(person)
-    open_rad = person.params.mouth_open_rad
-    run(person, t, t + 0.5, food_z=-0.015, jaw=open_rad)  # a thin food: the jaw closes for 0.5 s before touching
-    touching = open_rad - 0.3
+    open_rad = person.jaw_opening_rad
+    late_s = 0.2
+    run(person, t, t + late_s, food_z=-0.015, jaw=open_rad)  # the jaw closes for 0.2 s before the teeth touch
+    touching = open_rad - Person.JAW_CLOSE_SPEED_RAD_S * late_s
     # the jaw rests while the head finishes its drop (BITE_CLOSE_S after the touch) and settles
     rest_s = Person.BITE_CLOSE_S + Person.NECK_SETTLE_S
-    action = run(person, t + 0.5, t + 0.5 + rest_s - 0.01, food_z=-0.015, jaw=touching, lower=True)
+    action = run(person, t + late_s, t + late_s + rest_s - 0.01, food_z=-0.015, jaw=touching, lower=True)
     assert action.jaw_target_rad == pytest.approx(touching - Person.JAW_CONTACT_RAD, abs=1e-9)
-    action = run(person, t + 0.5 + rest_s, t + 0.5 + rest_s + 0.1, food_z=-0.015, jaw=touching, lower=True)
+    action = run(person, t + late_s + rest_s, t + late_s + rest_s + 0.1, food_z=-0.015, jaw=touching, lower=True)
     assert action.jaw_target_rad < touching - 0.05  # then closes firmly
 
 
 def test_the_head_comes_down_with_the_jaw_not_ahead_of_it():
     person = calm_person(bite_latency_s=0.3)
     t, head_y = start_closing_pose(person)
-    open_rad = person.params.mouth_open_rad
+    open_rad = person.jaw_opening_rad
     # the percept's food: centre 12 mm, top 4 mm below the lips -> 16 mm tall, met at this jaw angle
     meets = (0.016 - Person.INCISAL_GAP_M) / Person.INCISOR_LEVER_M
     gap = Person.UPPER_INCISORS_Y_M + 0.004
@@ -320,25 +321,24 @@ def test_the_compiled_percept_is_the_plain_one(food):
 
 
 @pytest.mark.parametrize("top_m, centre_y_m, expected", [
-    (-0.004, -0.012, "comfortable"),  # a 16 mm food: the comfortable opening is wider than it needs
-    (0.001, -0.016, "for_food"),  # a 34 mm broccoli: the teeth open to its height plus the oversize margin
+    (-0.008, -0.014, "for_food"),  # a 12 mm blueberry: the teeth open 7 mm wider than it, not wider
+    (-0.004, -0.012, "for_food"),  # a 16 mm piece
+    (0.001, -0.016, "for_food"),  # a 34 mm broccoli
     (0.010, -0.030, "max"),  # an 80 mm food: no wider than the jaw goes
 ])
 def test_the_mouth_opens_wider_than_the_food_by_the_persons_margin(top_m, centre_y_m, expected):
-    person = calm_person(mouth_open_rad=0.45, mouth_oversize_m=0.007)
+    """Quinlan & Culham 2015: the incisors open wider than the food by the same margin for every size."""
+    person = calm_person(mouth_oversize_m=0.007)
     food = np.array([0.0, centre_y_m, 0.08])  # in front of the mouth, close enough to open for
     seen = PersonPercept(t_s=0.0, p_mouth_fork_tip_m=food + [0.0, 0.0, -0.002], p_mouth_food_m=food,
                          food_top_mouth_m=top_m, fork_tip_speed_m_s=0.05, fork_contact_force_N=0.0, jaw_rad=0.0,
                          food_on_fork=True, food_touches_upper_teeth=False, food_touches_lower_teeth=False)
     action = person.act(seen)
     assert person.state == MouthState.OPEN
+    assert person.jaw_opening_rad == action.jaw_target_rad
     opening_m = Person.INCISAL_GAP_M + action.jaw_target_rad * Person.INCISOR_LEVER_M  # at the incisors
     height_m = 2.0 * (top_m - centre_y_m)
-    if expected == "comfortable":
-        assert action.jaw_target_rad == pytest.approx(0.45, abs=1e-12)
-        assert opening_m > height_m + 0.007
-    elif expected == "for_food":
+    if expected == "for_food":
         assert opening_m == pytest.approx(height_m + 0.007, abs=1e-9)
-        assert action.jaw_target_rad > 0.45
     else:
         assert action.jaw_target_rad == pytest.approx(Person.MAX_JAW_OPEN_RAD, abs=1e-12)
