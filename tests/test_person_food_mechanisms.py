@@ -102,10 +102,11 @@ def test_stiff_exit_axis_leaves_the_food_in_the_mouth_a_reactive_one_follows_the
 
 @pytest.mark.slow
 def test_a_fork_that_gives_way_on_the_exit_makes_the_teeth_pull_longer():
-    """The same carrot piece (seed 0), taken off a fork whose exit axis gives way (More Reactive)
+    """The same carrot piece (seed 2), taken off a fork whose exit axis gives way (More Reactive)
     and off a stiff one (Less Reactive): the same peak pull (the piece's retention), but the
-    reactive fork follows the pull and the teeth hold it longer (measured 0.50 vs 0.25 N s)."""
-    runs = {m: run_trial(TrialSpec(m, "carrot", 0), None, perception="ground_truth").experience
+    reactive fork follows the pull and the teeth hold it longer (measured 1.90 vs 0.34 N s). (Seed 0's
+    piece, used before the mouth opened by the margin alone, now stays on the More Reactive fork.)"""
+    runs = {m: run_trial(TrialSpec(m, "carrot", 2), None, perception="ground_truth").experience
             for m in ("less_reactive", "more_reactive")}
     stiff, soft = runs["less_reactive"], runs["more_reactive"]
     assert stiff["success"] == soft["success"] == 1.0

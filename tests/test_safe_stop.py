@@ -17,7 +17,10 @@ RIGID = dataclasses.replace(PARAMS, safe_stop=SafeStopParams(hold_s=PARAMS.safe_
 # exerts on the fork (data/participants.toml pull_max_N reaches 5 N), above the paper's 3 N stop at
 # the sensor ("a mild amount of contact"). No published intra-oral pain threshold was found.
 AFTER_STOP_BOUND_N = 5.0
-WAIT_BITE_S = 15.2  # strawberry, seed 0: where the fork waits in the mouth (fixed pose: in front of it)
+# Strawberry, seed 0: the fork entering the mouth (entry 13.21-15.21 s; fixed pose: coming to wait in front
+# of it). (A lunge at 15.2 s, as the fork came to wait, no longer trips the stop since the mouth opens by the
+# person's margin alone: the head pushes the food on the lower teeth, the bite detector fires and the fork leaves.)
+LUNGE_S = 13.4
 
 
 def lunge(start_s: float, distance_m: float, speed_m_s: float) -> HeadTrack:
@@ -38,8 +41,7 @@ def stopped_trial(method: str, track: HeadTrack, params=PARAMS):
 @pytest.mark.slow
 @pytest.mark.parametrize("method", ["ours", "less_reactive", "more_reactive", "fixed_pose", "human_oracle"])
 def test_a_sudden_lunge_into_the_stopped_fork_pushes_it_away(method):
-    start = WAIT_BITE_S - (0.5 if method == "fixed_pose" else 0.0)
-    result = stopped_trial(method, lunge(start, 0.08, 0.10))  # 8 cm at 10 cm/s
+    result = stopped_trial(method, lunge(LUNGE_S, 0.08, 0.10))  # 8 cm at 10 cm/s
     assert result.outcome.outcome == "safety_stop"
     assert 0.0 < result.experience["after_stop_force_peak_N"] < AFTER_STOP_BOUND_N
 
@@ -48,13 +50,13 @@ def test_a_sudden_lunge_into_the_stopped_fork_pushes_it_away(method):
 def test_leaning_into_a_rigidly_held_fork_hurts_and_the_safe_stop_prevents_it():
     # the lunge of the test above trips the stop (a slow lean alone does not: Ours' entry gives way to
     # it at 400 N/m), then the head goes on leaning in by 8 cm at 3 cm/s
-    lunge_end = WAIT_BITE_S + 0.08 / 0.10
-    t = np.array([0.0, WAIT_BITE_S, lunge_end, lunge_end + 0.08 / 0.03, 60.0])
+    lunge_end = LUNGE_S + 0.08 / 0.10
+    t = np.array([0.0, LUNGE_S, lunge_end, lunge_end + 0.08 / 0.03, 60.0])
     track = HeadTrack(t, np.array([[0.0, 0.0, 0.0], [0.0, 0.0, 0.0], [0.0, 0.0, 0.08], [0.0, 0.0, 0.16], [0.0, 0.0, 0.16]]))
     rigid = stopped_trial("ours", track, RIGID).experience["after_stop_force_peak_N"]
     soft = stopped_trial("ours", track).experience["after_stop_force_peak_N"]
-    assert rigid > 1.5 * AFTER_STOP_BOUND_N  # the old stop holds its pose while the head keeps coming (8.1 N)
-    assert soft < AFTER_STOP_BOUND_N / 2  # (2.2 N)
+    assert rigid > 1.5 * AFTER_STOP_BOUND_N  # the old stop holds its pose while the head keeps coming (47 N)
+    assert soft < AFTER_STOP_BOUND_N / 2  # (2.3 N)
 
 
 @pytest.mark.slow
