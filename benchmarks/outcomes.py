@@ -30,7 +30,7 @@ PAPER = {  # the paper's Table (66 trials per method): success, bite failure, dr
 
 # Experience measures summarised per method (median over its trials): what differs in what people feel.
 EXPERIENCE_COLUMNS = ("fork_jerk_rms_m_s3", "fork_jitter_rms_m", "lip_force_peak_N", "teeth_force_peak_N",
-                      "head_displacement_max_m", "pull_off_force_N", "pull_off_impulse_Ns")
+                      "head_displacement_max_m", "pull_off_force_N", "pull_off_impulse_Ns", "bite_load_N")
 
 
 def run_participant(pplan: ParticipantPlan, perception: str | None) -> list[tuple[str, str, str, str, str, dict]]:

@@ -75,18 +75,23 @@ class ContactMeter:
 
     def update(self, model: mujoco.MjModel, data: mujoco.MjData) -> None:
         """This tick's contacts into the totals (what the compiled loop does in its kernel)."""
-        n = data.ncon
         self.current[0] = 0.0
-        if n == 0:
+        if data.ncon == 0:
             return
-        size = data.contact.dist.strides[0]
-        words = np.ctypeslib.as_array(ctypes.cast(data.contact.dist.ctypes.data, ctypes.POINTER(ctypes.c_int32)),
-                                      shape=(n, size // 4))
-        base = data.contact.dist.ctypes.data
-        self.current[0] = contact_totals(words, (data.contact.geom.ctypes.data - base) // 4,
-                                         (data.contact.efc_address.ctypes.data - base) // 4, data.efc_force,
-                                         self.is_robot, self.group_of, self.totals_N, self.peak_N,
-                                         self.window_peak_N, self.impulse_Ns, model.opt.timestep)
+        words, geom_col, efc_col = contact_words(data)
+        self.current[0] = contact_totals(words, geom_col, efc_col, data.efc_force, self.is_robot, self.group_of,
+                                         self.totals_N, self.peak_N, self.window_peak_N, self.impulse_Ns,
+                                         model.opt.timestep)
+
+
+def contact_words(data: mujoco.MjData) -> tuple[np.ndarray, int, int]:
+    """MjData's contacts as the kernels read them: (int32 words (ncon, sizeof(mjContact) / 4), the
+    column of geom[0], the column of efc_address)."""
+    size = data.contact.dist.strides[0]
+    base = data.contact.dist.ctypes.data
+    words = np.ctypeslib.as_array(ctypes.cast(base, ctypes.POINTER(ctypes.c_int32)), shape=(data.ncon, size // 4))
+    return words, (data.contact.geom.ctypes.data - base) // 4, (data.contact.efc_address.ctypes.data - base) // 4
+
 
 def rms(x: np.ndarray) -> float:
     return float(math.sqrt(np.mean(np.square(x)))) if len(x) else 0.0
@@ -174,7 +179,8 @@ def experience_measures(*, t_s: np.ndarray, moving: np.ndarray, p_fork_m: np.nda
                         p_mouth_m: np.ndarray, z_mouth_out: np.ndarray, p_mouth_rest_m: np.ndarray, contacts: ContactMeter,
                         held_by_teeth: np.ndarray,
                         arm_points_m: np.ndarray, arm_mouth_m: np.ndarray, arrival_t_s: float | None, bite_t_s: float | None,
-                        pull_off_force_N: float, pull_off_impulse_Ns: float, success: bool, stopped: bool = False) -> dict[str, float]:
+                        pull_off_force_N: float, pull_off_impulse_Ns: float, bite_load_N: float, success: bool,
+                        stopped: bool = False) -> dict[str, float]:
     """The trial's experience measures.
 
     stopped: the software stop or the e-stop fired (the contact meter's window began 50 ms later;
@@ -183,7 +189,8 @@ def experience_measures(*, t_s: np.ndarray, moving: np.ndarray, p_fork_m: np.nda
     z_mouth_out: (N, 3) the mouth's axis (out of the mouth) per tick;
     held_by_teeth: (N,) bool, the ticks while the teeth hold the food and the tines still hold it too;
     arm_points_m: (M, K, 3) arm link origins sampled over the trial, for personal-space intrusion;
-    arm_mouth_m: (M, 3) the mouth at those samples.
+    arm_mouth_m: (M, 3) the mouth at those samples;
+    bite_load_N: the largest push of the food on the incisors while the fork alone held it (FeedingSim.bite_load_N).
     """
     g = {name: i for i, name in enumerate(contacts.groups)}
     near_face = np.linalg.norm(p_fork_m[moving] - p_mouth_m[moving], axis=1) < NEAR_FACE_RADIUS_M
@@ -209,6 +216,7 @@ def experience_measures(*, t_s: np.ndarray, moving: np.ndarray, p_fork_m: np.nda
         "time_to_bite_s": float(time_to_bite),
         "pull_off_force_N": float(pull_off_force_N),
         "pull_off_impulse_Ns": float(pull_off_impulse_Ns),
+        "bite_load_N": float(bite_load_N),
         "intrusion_m": personal_space_intrusion_m(arm_points_m, arm_mouth_m),
         "robot_insertion_m": robot_insertion_m(t_s, p_fork_m, p_mouth_m, z_mouth_out, bite_t_s),
         "success": float(success),

@@ -39,6 +39,8 @@ SIM_LAYOUT = _offsets((
     ("pull_off_force_N", 1), ("food_broken", 1), ("weld_events", 4), ("pull_off_sum_N", 1),
     # what the person's percept is made from: the food's half extents, the fork tip and the time at its last turn
     ("food_half_extents_m", 3), ("last_tip_world_m", 3), ("last_person_t_s", 1),
+    # the largest push of the food on the incisors while the fork alone holds it (output)
+    ("bite_load_N", 1),
 ))
 SIM_SIZE = max(stop for _, stop in SIM_LAYOUT.values())
 INDEX_LAYOUT = _offsets((
@@ -63,7 +65,7 @@ _TLIM, _SERVO, _SERVO_STEP = SIM_LAYOUT["torque_limit_Nm"][0], SIM_LAYOUT["servo
 _RET, _LAT, _FRAG = SIM_LAYOUT["retention_N"][0], SIM_LAYOUT["lateral_factor"][0], SIM_LAYOUT["fragile"][0]
 _BREAK, _GRIP, _PULL = SIM_LAYOUT["break_force_N"][0], SIM_LAYOUT["grip_N"][0], SIM_LAYOUT["pull_off_force_N"][0]
 _BROKEN, _WELD = SIM_LAYOUT["food_broken"][0], SIM_LAYOUT["weld_events"][0]
-_PULL_SUM = SIM_LAYOUT["pull_off_sum_N"][0]
+_PULL_SUM, _BITE_LOAD = SIM_LAYOUT["pull_off_sum_N"][0], SIM_LAYOUT["bite_load_N"][0]
 _I_ARM_Q, _I_ARM_D = INDEX_LAYOUT["arm_qadr"][0], INDEX_LAYOUT["arm_dadr"][0]
 _I_WQ, _I_WD = INDEX_LAYOUT["wrist_qadr"][0], INDEX_LAYOUT["wrist_dadr"][0]
 _I_JJ, _I_JD = INDEX_LAYOUT["jacobian_joints"][0], INDEX_LAYOUT["jacobian_dofs"][0]
@@ -219,22 +221,32 @@ TEETH_UPPER, TEETH_LOWER = 1, 2  # teeth_of_geom codes (0: not a tooth)
 
 
 @njit(**JIT)
-def watch_food_teeth(contact_words, geom_col, teeth_of_geom, bite_watch) -> None:
+def watch_food_teeth(contact_words, geom_col, efc_col, efc_force, teeth_of_geom, bite_watch, eq_active, index,
+                     arrays) -> None:
     """Whether this step's contacts put the food on an upper and on a lower incisor, into
-    bite_watch (BW_UPPER_TEETH, BW_LOWER_TEETH; while closing, BW_BOTH_TEETH); contact_words as
-    for contact_totals (no contacts: a (0, n) array), teeth_of_geom: TEETH_* per geom."""
+    bite_watch (BW_UPPER_TEETH, BW_LOWER_TEETH; while closing, BW_BOTH_TEETH); and, while the fork
+    alone holds the food (its weld on, the teeth's off), the largest normal force of the food on
+    the incisors into arrays["bite_load_N"]: the fork's hold as the teeth feel it, pressing the food
+    on them or resisting their bite. contact_words as for contact_totals (no contacts: a (0, n)
+    array), teeth_of_geom: TEETH_* per geom."""
     food_geom = bite_watch[BW_FOOD_GEOM]
     upper = lower = False
+    on_teeth_N = 0.0
     for i in range(contact_words.shape[0]):
         g1, g2 = contact_words[i, geom_col], contact_words[i, geom_col + 1]
         other = g2 if g1 == food_geom else (g1 if g2 == food_geom else -1)
-        if other >= 0:
+        if other >= 0 and teeth_of_geom[other] != 0:
             upper |= teeth_of_geom[other] == TEETH_UPPER
             lower |= teeth_of_geom[other] == TEETH_LOWER
+            adr = contact_words[i, efc_col]
+            if adr >= 0:
+                on_teeth_N += abs(efc_force[adr])
     bite_watch[BW_UPPER_TEETH] = upper
     bite_watch[BW_LOWER_TEETH] = lower
     if bite_watch[BW_CLOSING] != 0:
         bite_watch[BW_BOTH_TEETH] = upper and lower
+    if eq_active[index[_I_EQF]] and not eq_active[index[_I_EQJ]]:
+        arrays[_BITE_LOAD] = max(arrays[_BITE_LOAD], on_teeth_N)
 
 
 @njit(**JIT)

@@ -16,7 +16,7 @@ import mujoco
 import numpy as np
 
 from bitelab_data import data_path
-from sim.experience import ContactMeter
+from sim.experience import ContactMeter, contact_words
 from sim.face import add_face
 from sim.food import FoodSpec, apply_food_to_spec
 from sim import kernels
@@ -259,6 +259,7 @@ class FeedingSim:
         self.view("food_broken")[0] = 0.0
         self.view("pull_off_force_N")[0] = 0.0
         self.view("pull_off_sum_N")[0] = 0.0
+        self.view("bite_load_N")[0] = 0.0
         self.contacts = ContactMeter(m)
         self.ticks_since_reset = 0  # (the person acts when it is a multiple of person_every_ticks)
         self.bite_watch[kernels.BW_CLOSING:] = 0
@@ -290,9 +291,9 @@ class FeedingSim:
         kernels.check_welds(d.efc_force, d.eq_active, d.xmat, self.index, self.arrays)
         self.record_weld_events()
         self.contacts.update(self.model, d)
-        n = d.ncon
-        words = d.contact.geom[:n] if n else _NO_CONTACTS
-        kernels.watch_food_teeth(words, 0, self.teeth_of_geom, self.bite_watch)
+        words, geom_col, efc_col = contact_words(d) if d.ncon else (_NO_CONTACTS, 0, 0)
+        kernels.watch_food_teeth(words, geom_col, efc_col, d.efc_force, self.teeth_of_geom, self.bite_watch,
+                                 d.eq_active, self.index, self.arrays)
 
     def record_weld_events(self) -> None:
         """Turn the codes check_welds left in arrays["weld_events"] into WeldEvents."""
@@ -416,6 +417,12 @@ class FeedingSim:
     def pull_off_force_N(self) -> float:
         """Largest pull along the tines while the teeth held the food."""
         return float(self.arrays[SIM_LAYOUT["pull_off_force_N"][0]])
+
+    @property
+    def bite_load_N(self) -> float:
+        """The largest push of the food on the incisors while the fork alone held it: the fork's hold
+        as the teeth felt it (pressing the food on them, or resisting their bite)."""
+        return float(self.arrays[SIM_LAYOUT["bite_load_N"][0]])
 
     @property
     def pull_off_impulse_Ns(self) -> float:

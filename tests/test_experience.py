@@ -127,6 +127,6 @@ def test_jitter_leaves_out_the_ticks_the_teeth_hold_the_fork_back():
         t_s=t, moving=np.ones(n, bool), p_fork_m=fork, p_fork_desired_m=plan, p_mouth_m=np.zeros((n, 3)),
         z_mouth_out=np.tile([0.0, 0.0, 1.0], (n, 1)), p_mouth_rest_m=np.zeros(3), contacts=contacts,
         held_by_teeth=held, arm_points_m=np.ones((3, 2, 3)), arm_mouth_m=np.zeros((3, 3)), arrival_t_s=None,
-        bite_t_s=None, pull_off_force_N=0.0, pull_off_impulse_Ns=0.0, success=True)
+        bite_t_s=None, pull_off_force_N=0.0, pull_off_impulse_Ns=0.0, bite_load_N=0.0, success=True)
     assert m["fork_jitter_unheld_rms_m"] == pytest.approx(0.003, rel=1e-9)
     assert m["fork_jitter_rms_m"] == pytest.approx(np.sqrt((0.003**2 + 0.05**2) / 2), rel=1e-9)  # the plan's view

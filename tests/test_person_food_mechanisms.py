@@ -144,6 +144,19 @@ def test_the_pull_impulse_sums_the_pull_along_the_tines_while_the_teeth_hold():
 
 
 @pytest.mark.slow
+def test_a_fork_that_holds_still_resists_the_bite_more_than_one_that_gives_way():
+    """The same strawberry (seed 0) bitten off a stiff fork (Less Reactive, kP 2) and off one that
+    gives way on entry (Ours, kP 7): the teeth meet more of the fork's hold (measured 1.79 vs
+    0.96 N) before they take the food."""
+    runs = {m: run_trial(TrialSpec(m, "strawberry", 0), None, perception="ground_truth").experience
+            for m in ("less_reactive", "ours")}
+    stiff, soft = runs["less_reactive"], runs["ours"]
+    assert stiff["success"] == soft["success"] == 1.0
+    assert soft["bite_load_N"] > 0.3  # the teeth do push on the food the fork holds ...
+    assert stiff["bite_load_N"] > 1.5 * soft["bite_load_N"]  # ... and a stiffer fork pushes back harder
+
+
+@pytest.mark.slow
 def test_rigid_food_needs_a_harder_pull_than_robust_food():
     # The largest pull on the tines while the teeth held the food (whether it came off, or the pull
     # reached the 3 N software stop first, as a hard carrot can).
@@ -244,12 +257,48 @@ def test_the_food_on_the_incisors_is_read_from_the_steps_contacts(others, upper,
     teeth_of_geom = np.zeros(12, dtype=np.int64)
     teeth_of_geom[10], teeth_of_geom[11] = kernels.TEETH_UPPER, kernels.TEETH_LOWER
     pairs = [(food, g) if i % 2 else (g, food) for i, g in enumerate(others)] + [(10, 11), (2, 5)]  # teeth on each other: not the food
-    words = np.zeros((len(pairs), 8), dtype=np.int32)
-    words[:, geom_col:geom_col + 2] = pairs
+    words, efc_force = contact_rows(pairs, geom_col)
     watch = np.array([food, int(closing), 0, 1 - upper, 1 - lower], dtype=np.int64)  # (flags left from another step)
-    kernels.watch_food_teeth(words, geom_col, teeth_of_geom, watch)
+    index, arrays, eq_active = weld_state(fork=True, jaw=False)
+    kernels.watch_food_teeth(words, geom_col, EFC_COL, efc_force, teeth_of_geom, watch, eq_active, index, arrays)
     assert watch[kernels.BW_UPPER_TEETH] == upper and watch[kernels.BW_LOWER_TEETH] == lower
     assert watch[kernels.BW_BOTH_TEETH] == (closing and upper and lower)  # the grip's trigger only while closing
+
+
+EFC_COL = 6  # where the tests' contact rows keep efc_address
+
+
+def contact_rows(pairs, geom_col):
+    """Contact words for `pairs` of geoms, contact i's normal force (efc row 3 i) -(i + 1) N."""
+    words = np.zeros((len(pairs), 8), dtype=np.int32)
+    words[:, geom_col:geom_col + 2] = pairs
+    words[:, EFC_COL] = 3 * np.arange(len(pairs))
+    efc_force = np.zeros(3 * len(pairs))
+    efc_force[::3] = -(np.arange(len(pairs)) + 1.0)
+    return words, efc_force
+
+
+def weld_state(fork: bool, jaw: bool):
+    """(index, arrays, eq_active) with the fork's weld (eq 0) and the teeth's (eq 1) on or off."""
+    index, arrays = np.zeros(kernels.INDEX_SIZE, dtype=np.int64), np.zeros(kernels.SIM_SIZE)
+    index[kernels.INDEX_LAYOUT["eq_fork_food"][0]], index[kernels.INDEX_LAYOUT["eq_jaw_food"][0]] = 0, 1
+    return index, arrays, np.array([fork, jaw], dtype=np.uint8)
+
+
+@pytest.mark.parametrize("fork, jaw, expected_N", [(True, False, 4.0), (True, True, 0.0), (False, False, 0.0)])
+def test_the_bite_load_is_the_foods_push_on_the_incisors_while_the_fork_alone_holds_it(fork, jaw, expected_N):
+    food = 7
+    teeth_of_geom = np.zeros(12, dtype=np.int64)
+    teeth_of_geom[10], teeth_of_geom[11] = kernels.TEETH_UPPER, kernels.TEETH_LOWER
+    # 1 N on an upper incisor, 2 N of the food on the lips (geom 4: not a tooth), 3 N on a lower incisor,
+    # 4 N of the teeth on each other
+    words, efc_force = contact_rows([(food, 10), (4, food), (11, food), (10, 11)], 2)
+    index, arrays, eq_active = weld_state(fork, jaw)
+    at = kernels.SIM_LAYOUT["bite_load_N"][0]
+    arrays[at] = 3.5 if expected_N else 0.0  # a larger push earlier in the trial stays the peak ...
+    watch = np.array([food, 1, 0, 0, 0], dtype=np.int64)
+    kernels.watch_food_teeth(words, 2, EFC_COL, efc_force, teeth_of_geom, watch, eq_active, index, arrays)
+    assert arrays[at] == pytest.approx(expected_N, abs=1e-12)  # ... unless this step's is larger: 1 + 3 N
 
 
 @pytest.mark.slow

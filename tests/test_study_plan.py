@@ -181,10 +181,10 @@ def obs(k, label, food="tofu", outcome="success", **experience):
 GENTLE = dict(lip_force_peak_N=0.1, lip_force_impulse_Ns=0.05, teeth_force_peak_N=0.0, teeth_force_impulse_Ns=0.0,
               palate_force_peak_N=0.0, face_force_peak_N=0.0, fork_jerk_rms_m_s3=2.0, fork_jitter_rms_m=0.003, fork_jitter_unheld_rms_m=0.002,
               head_displacement_max_m=0.005, time_to_bite_s=0.5, pull_off_force_N=0.5, pull_off_impulse_Ns=0.1, intrusion_m=0.2,
-              robot_insertion_m=0.02, success=1.0)
+              robot_insertion_m=0.02, bite_load_N=0.3, success=1.0)
 ROUGH = {**GENTLE, "lip_force_peak_N": 2.5, "lip_force_impulse_Ns": 1.5, "teeth_force_peak_N": 1.5,
          "fork_jerk_rms_m_s3": 15.0, "fork_jitter_rms_m": 0.012, "fork_jitter_unheld_rms_m": 0.008, "pull_off_force_N": 2.5,
-         "pull_off_impulse_Ns": 1.5}
+         "pull_off_impulse_Ns": 1.5, "bite_load_N": 2.0}
 
 
 def test_the_virtual_participant_sees_no_method_names():
@@ -362,6 +362,19 @@ def test_the_wait_for_the_bite_counts_only_for_the_robots_share():
         assert long - short == pytest.approx(cost_per_s * 2.5, abs=1e-12)
 
 
+def test_a_trials_discomfort_is_the_sum_of_its_terms_and_a_harder_bite_costs_comfort():
+    vp = _exact(VirtualParticipant(5, 2))
+    weight, scale = vp.traits.weights["comfort"]["bite_load_N"], vp.priors.scale["bite_load_N"]
+    soft, hard = (obs(k, "A", **{**GENTLE, "bite_load_N": load}) for k, load in ((1, 0.4), (2, 1.2)))
+    for o in (soft, hard):
+        for category in ("safety", "comfort"):
+            assert vp.discomfort(o, category) == pytest.approx(sum(vp.terms(o, category).values()), abs=1e-12)
+    assert "bite_load_N" not in vp.terms(soft, "safety")  # an effort, not a danger
+    assert vp.discomfort(hard, "comfort") - vp.discomfort(soft, "comfort") == pytest.approx(weight * 0.8 / scale, abs=1e-12)
+    without = obs(3, "A", **{k: v for k, v in GENTLE.items() if k != "bite_load_N"})  # a trial recorded before it
+    assert vp.terms(without, "comfort")["bite_load_N"] == 0.0
+
+
 def test_head_displacement_costs_comfort_only_beyond_the_participants_threshold():
     vp = _exact(VirtualParticipant(2, 0), threshold_m=0.02)
     weight, scale = vp.traits.weights["comfort"]["head_displacement_max_m"], vp.priors.scale["head_displacement_max_m"]
@@ -387,7 +400,7 @@ def test_every_participant_keeps_its_traits():
     import numpy as np
 
     from study.session.protocol import STREAM_TRAITS, seed_sequence
-    from study.session.questionnaire import Traits, load_questionnaire_priors
+    from study.session.questionnaire import ADDED_WEIGHTS, Traits, load_questionnaire_priors
 
     for (seed, i), before in TRAITS_BEFORE.items():
         t = VirtualParticipant(seed, i).traits
@@ -402,6 +415,15 @@ def test_every_participant_keeps_its_traits():
         new_t, old_t = (Traits.draw(np.random.default_rng(seed_sequence(seed, i, STREAM_TRAITS)), p) for p in (priors, old))
         assert new_t.weights["comfort"].pop("robot_share") == old_t.weights["comfort"].pop("robot_insertion_m")
         assert new_t == old_t
+    # a weight added later (ADDED_WEIGHTS) is drawn after everything else: without it, every other trait is as it was
+    for category, term in ADDED_WEIGHTS:
+        without = dataclasses.replace(priors, weights={**priors.weights, category: {
+            t: p for t, p in priors.weights[category].items() if t != term}})
+        for seed, i in itertools.product((0, 3, 11), range(4)):
+            new_t, old_t = (Traits.draw(np.random.default_rng(seed_sequence(seed, i, STREAM_TRAITS)), p)
+                            for p in (priors, without))
+            assert 0.0 <= new_t.weights[category].pop(term) <= priors.weights[category][term]["max"]
+            assert new_t == old_t
 
 
 # ------------------------------------------------------------------------------ populations

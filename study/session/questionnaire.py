@@ -43,7 +43,8 @@ from study.session.protocol import (CATEGORIES, HEAD_MOVEMENT, HEAD_MOVEMENT_SCA
 MEASURES = ("lip_force_peak_N", "lip_force_impulse_Ns", "teeth_force_peak_N", "teeth_force_impulse_Ns",
             "palate_force_peak_N", "face_force_peak_N", "fork_jerk_rms_m_s3", "fork_jitter_rms_m",
             "head_displacement_max_m", "time_to_bite_s", "pull_off_force_N", "intrusion_m", "robot_insertion_m",
-            "pull_off_impulse_Ns", "fork_jitter_unheld_rms_m")  # appended last: a participant's noise draws for the others stay as they were
+            "pull_off_impulse_Ns", "fork_jitter_unheld_rms_m",
+            "bite_load_N")  # appended last: a participant's noise draws for the others stay as they were
 FAILURE = "failure"
 HEAD_DISPLACEMENT = "head_displacement_max_m"  # counted beyond the participant's head_threshold_m
 ROBOT_INSERTION = "robot_insertion_m"
@@ -51,6 +52,9 @@ ROBOT_SHARE = "robot_share"  # perceived, 0..1: the robot's share of the last ap
 WAIT = "time_to_bite_s"  # counted for the robot's share only
 COMPOSITE = ("safety", "comfort", FAILURE)  # the terms of the overall score
 _HEAD_KEYS = ("threshold_m", "step_m", "noise")
+# Weights added after studies had been run, (category, term) in the order added: drawn after every
+# other trait, so each participant keeps the values it drew before.
+ADDED_WEIGHTS = (("comfort", "bite_load_N"),)
 
 
 @dataclass(frozen=True)
@@ -127,9 +131,12 @@ class Traits:
         where = "participants.toml [questionnaire]"
         weber = _draw(priors.weber_fraction, rng, f"{where} weber_fraction")
         noise = _draw(priors.judgement_noise, rng, f"{where} judgement_noise")
-        weights = {c: {t: _draw(p, rng, f"{where}.{c}.{t}") for t, p in sorted(priors.weights[c].items())}
-                   for c in CATEGORIES}
+        weights = {c: {t: _draw(p, rng, f"{where}.{c}.{t}") for t, p in sorted(priors.weights[c].items())
+                       if (c, t) not in ADDED_WEIGHTS} for c in CATEGORIES}
         hm = {k: _draw(priors.head_movement[k], rng, f"{where}.head_movement.{k}") for k in _HEAD_KEYS}
+        for c, t in ADDED_WEIGHTS:
+            if t in priors.weights[c]:
+                weights[c][t] = _draw(priors.weights[c][t], rng, f"{where}.{c}.{t}")
         return Traits(weber, noise, weights, hm["threshold_m"], hm["step_m"], hm["noise"])
 
     def to_dict(self) -> dict:
@@ -177,29 +184,36 @@ class VirtualParticipant:
 
     def discomfort(self, obs: Observation, category: str) -> float:
         """Discomfort of one trial in `category` (safety, comfort, overall), in scale units; lower is better."""
-        failure = 1.0 - success_of(obs)
         if category == "overall":
             w = self.traits.weights["overall"]
             return (w.get("safety", 0.0) * self.discomfort(obs, "safety")
-                    + w.get("comfort", 0.0) * self.discomfort(obs, "comfort") + w.get(FAILURE, 0.0) * failure)
+                    + w.get("comfort", 0.0) * self.discomfort(obs, "comfort")
+                    + w.get(FAILURE, 0.0) * (1.0 - success_of(obs)))
+        total = 0.0
+        for part in self.terms(obs, category).values():
+            total += part
+        return total
+
+    def terms(self, obs: Observation, category: str) -> dict[str, float]:
+        """Each term's part of one trial's discomfort in `category` (safety or comfort), in scale units."""
+        failure = 1.0 - success_of(obs)
         perceived = self.perceive(obs)
         share = self.robot_share(obs)
-        total = 0.0
+        parts = {}
         for term, weight in self.traits.weights[category].items():
             if term == FAILURE:
-                total += weight * failure
+                parts[term] = weight * failure
                 continue
             if term == ROBOT_SHARE:
-                total += weight * (0.0 if math.isnan(share) else share)
+                parts[term] = weight * (0.0 if math.isnan(share) else share)
                 continue
             v = perceived.get(term, math.nan)
             if term == HEAD_DISPLACEMENT and not math.isnan(v):  # effort: the moving beyond what any bite involves
                 v = max(0.0, v - self.traits.head_threshold_m)
             if term == WAIT and not math.isnan(v) and not math.isnan(share):  # waiting on the robot, not on oneself
                 v *= share
-            if not math.isnan(v):
-                total += weight * v / self.priors.scale[term]
-        return total
+            parts[term] = weight * v / self.priors.scale[term] if not math.isnan(v) else 0.0
+        return parts
 
     def robot_share(self, obs: Observation) -> float:
         """The robot's perceived share of the last approach to the mouth, 0..1 (NaN: neither moved it).

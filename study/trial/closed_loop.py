@@ -323,7 +323,8 @@ def run_ticks(table, mj, loop, max_t_s, dt_s, force_wake, tf_every_ticks, person
                     _b1(table, S_CONTACT_IS_ROBOT),
                     _i1(table, S_CONTACT_GROUP), _f1(table, S_CONTACT_TOTALS), _f1(table, S_CONTACT_PEAK),
                     _f1(table, S_CONTACT_WINDOW_PEAK), _f1(table, S_CONTACT_IMPULSE), dt_s)
-                watch_food_teeth(words, mj[M_GEOM_COL], _i1(table, S_TEETH_OF_GEOM), watch)
+                watch_food_teeth(words, mj[M_GEOM_COL], mj[M_EFC_COL], efc_force, _i1(table, S_TEETH_OF_GEOM), watch,
+                                 _b1(table, S_EQ_ACTIVE), _i1(table, S_SIM_INDEX), _f1(table, S_SIM_ARRAYS))
             loop[L_AFTER_STEP] = 1
             loop[L_TICK] += 1
             loop[L_STAGE] = STAGE_TICK

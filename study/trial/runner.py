@@ -212,5 +212,5 @@ def _experience(buf: StateBuffer, body_poses: BodyPoses, controller: FeedingCont
         held_by_teeth=(buf.column("food_on_fork")[:, 0] != 0) & (buf.column("food_in_teeth")[:, 0] != 0),
         arm_points_m=arm, arm_mouth_m=p_mouth[at_arm],
         arrival_t_s=arrival, bite_t_s=bite, pull_off_force_N=sim.pull_off_force_N,
-        pull_off_impulse_Ns=sim.pull_off_impulse_Ns,
+        pull_off_impulse_Ns=sim.pull_off_impulse_Ns, bite_load_N=sim.bite_load_N,
         success=outcome.outcome == "success", stopped=controller.phase in (Phase.SAFETY_STOP, Phase.ESTOP))
