@@ -190,7 +190,7 @@ class VirtualParticipant:
                     + w.get("comfort", 0.0) * self.discomfort(obs, "comfort")
                     + w.get(FAILURE, 0.0) * (1.0 - success_of(obs)))
         total = 0.0
-        for part in self.terms(obs, category).values():
+        for part in self.terms(obs, category).values():  # added in order (sum() compensates from Python 3.12 on)
             total += part
         return total
 
