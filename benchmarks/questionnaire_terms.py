@@ -20,7 +20,7 @@ import numpy as np
 from analysis.tables import method_order
 from study.session.runner import observation, open_study, study_records, virtual_participant
 
-CATEGORIES = ("safety", "comfort")  # (overall is their weighted sum and the failure term)
+TERM_CATEGORIES = ("safety", "comfort")  # the categories made of terms (overall weighs these two and failure)
 WIDTH = 18  # characters per method column
 
 
@@ -35,7 +35,7 @@ def term_parts(roots: list[Path]) -> tuple[dict, dict]:
                 if r["kind"] != "trial":
                     continue
                 obs = observation(r)
-                for category in CATEGORIES:
+                for category in TERM_CATEGORIES:
                     for term, part in vp.terms(obs, category).items():
                         parts[(r["method"], category, term)].append(part)
                 for measure, value in obs.experience.items():
@@ -51,7 +51,7 @@ def main() -> None:
     methods = method_order(sorted({m for m, _, _ in parts}))
     header = f"{'':26s}" + "".join(f"{m:>{WIDTH}s}" for m in methods)
     print(f"{len(args.studies)} studies: mean part of a trial's discomfort per term (scale units)")
-    for category in CATEGORIES:
+    for category in TERM_CATEGORIES:
         print(f"== {category}\n{header}")
         terms = sorted({t for _, c, t in parts if c == category})
         for term in terms:
